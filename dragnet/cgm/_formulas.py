@@ -1,0 +1,268 @@
+"""Coarse-grid drag formulas as small, pure, vectorised functions.
+
+Equation numbers refer to the thesis in ``shared/seeds`` (Chapter 5 is the study, Pirnia et
+al. 2019, *Transport in Porous Media*; Chapters 3–4 the coupled erosion model). SI units.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+__all__ = [
+    "G",
+    "GAMMA_W",
+    "MU_WATER",
+    "RHO_W",
+    "cgm_s_drag",
+    "cgm_s_share",
+    "cgm_v_drag",
+    "cgm_v_share",
+    "darcy_total_drag",
+    "darcy_velocity",
+    "kozeny_carman_conductivity",
+    "permeability_from_conductivity",
+    "specific_surface",
+    "specific_surface_binary",
+]
+
+G = 9.81  #: gravitational acceleration [m/s²]
+RHO_W = 1000.0  #: density of water [kg/m³]
+GAMMA_W = RHO_W * G  #: unit weight of water [N/m³]
+MU_WATER = 1.0e-3  #: dynamic viscosity of water [Pa·s]
+
+
+def _shares(x: np.ndarray, axis: int) -> np.ndarray:
+    x = np.asarray(x, dtype=float)
+    if np.any(~np.isfinite(x)) or np.any(x < 0):
+        raise ValueError(f"particle measures must be finite and >= 0, got min {np.min(x)!r}")
+    total = np.sum(x, axis=axis, keepdims=True)
+    if np.any(total <= 0):
+        raise ValueError("the particle measures of a volume sum to zero")
+    return x / total
+
+
+def cgm_v_share(volumes, axis: int = -1) -> np.ndarray:
+    """CGM-V weight of each particle: its share of the total drag by volume.
+
+    .. math:: F_i / F_D = V_i / \\sum_j V_j = V_i / ((1 - n) V)
+
+    Eqs. 5.7–5.8 of the study: ``F_Dpi = F_D V_pi / ((1 - n) V)``; the solid volume of the REV
+    ``(1 - n) V`` is the sum of the particle volumes inside it.
+
+    Parameters
+    ----------
+    volumes : array_like
+        Volume inside the REV of each particle [m³] (cut particles count by the part inside).
+    axis : int
+        Axis along which particles of one REV are listed.
+
+    Returns
+    -------
+    ndarray
+        Shares, summing to 1 along ``axis``.
+    """
+    return _shares(volumes, axis)
+
+
+def cgm_s_share(areas, axis: int = -1) -> np.ndarray:
+    """CGM-S weight of each particle: its share of the total drag by surface.
+
+    .. math:: F_i / F_D = A_i / \\sum_j A_j
+
+    Eq. 5.10 of the study (with the particle surface for A; for spheres the projected area
+    πd²/4 is proportional to it, so the shares are the same).
+
+    Parameters
+    ----------
+    areas : array_like
+        Surface inside the REV of each particle [m²].
+    axis : int
+        Axis along which particles of one REV are listed.
+    """
+    return _shares(areas, axis)
+
+
+def cgm_v_drag(pressure_gradient, volume, porosity) -> np.ndarray:
+    """CGM-V drag on a particle [N].
+
+    .. math:: \\mathbf F_{Dp} = \\frac{-(\\nabla P - \\rho_w \\mathbf g)}{1 - n} V_p
+
+    Eq. 5.9 of the study, with the sign chosen so that the drag points down the gradient
+    (along the flow). ``pressure_gradient`` is the driving gradient ∇P − ρ_w g [Pa/m]; for the
+    unit cells, −ΔP/L along y.
+
+    Parameters
+    ----------
+    pressure_gradient : array_like, (..., 3) or scalar
+        Driving pressure gradient [Pa/m].
+    volume : array_like
+        Particle volume [m³].
+    porosity : array_like
+        Porosity n of the REV, in [0, 1).
+    """
+    n = _check_porosity(porosity)
+    gp = np.asarray(pressure_gradient, dtype=float)
+    scale = np.asarray(volume, dtype=float) / (1.0 - n)
+    return -gp * (scale[..., None] if gp.ndim and gp.shape[-1] == 3 else scale)
+
+
+def cgm_s_drag(pressure_gradient, area, porosity, specific_surface, rho_s) -> np.ndarray:
+    """CGM-S drag on a particle [N].
+
+    .. math:: \\mathbf F_{Dp} = \\frac{-(\\nabla P - \\rho_w \\mathbf g)}{\\rho_s (1 - n) S_s} A_p
+
+    Eq. 5.12 of the study (eq. 5.11 with the specific surface S_s = total surface / total
+    solid mass).
+
+    Parameters
+    ----------
+    pressure_gradient : array_like
+        Driving gradient ∇P − ρ_w g [Pa/m], scalar or (..., 3).
+    area : array_like
+        Particle surface A_p [m²].
+    porosity : array_like
+        Porosity of the REV.
+    specific_surface : array_like
+        S_s of the REV [m²/kg].
+    rho_s : float
+        Solid density [kg/m³].
+    """
+    n = _check_porosity(porosity)
+    gp = np.asarray(pressure_gradient, dtype=float)
+    scale = np.asarray(area, dtype=float) / (rho_s * (1.0 - n) * np.asarray(specific_surface))
+    return -gp * (scale[..., None] if gp.ndim and gp.shape[-1] == 3 else scale)
+
+
+def darcy_velocity(conductivity, head_gradient) -> np.ndarray:
+    """Darcy (superficial) velocity [m/s], ``v = −K ∇h`` (eq. 5.4, eq. 3.6).
+
+    Parameters
+    ----------
+    conductivity : array_like
+        Hydraulic conductivity K [m/s].
+    head_gradient : array_like
+        Hydraulic-head gradient ∇h [-].
+    """
+    return -np.asarray(conductivity, dtype=float) * np.asarray(head_gradient, dtype=float)
+
+
+def darcy_total_drag(velocity, volume, conductivity, gamma_w: float = GAMMA_W) -> np.ndarray:
+    """Total drag on the particles of an REV [N], ``F_D = γ_w V v / K`` (eq. 5.7).
+
+    Eq. 5.7 gives the force on the fluid, ``−γ_w V v / K``; the drag on the particles is its
+    opposite, along the flow.
+
+    Parameters
+    ----------
+    velocity : array_like
+        Darcy velocity v [m/s].
+    volume : array_like
+        REV volume V [m³].
+    conductivity : array_like
+        Hydraulic conductivity K [m/s].
+    gamma_w : float
+        Unit weight of water [N/m³].
+    """
+    v = np.asarray(velocity, dtype=float)
+    k = np.asarray(conductivity, dtype=float)
+    if np.any(k <= 0):
+        raise ValueError(f"conductivity must be > 0, got min {np.min(k)!r}")
+    scale = gamma_w * np.asarray(volume, dtype=float) / k
+    return v * (scale[..., None] if v.ndim and v.shape[-1] == 3 and np.ndim(scale) else scale)
+
+
+def specific_surface(areas, volumes, rho_s) -> np.ndarray:
+    """Specific surface S_s = total surface / total solid mass [m²/kg] (eqs. 4.12, 5.12).
+
+    Parameters
+    ----------
+    areas, volumes : array_like
+        Surfaces [m²] and volumes [m³] of the particles, along the last axis.
+    rho_s : float
+        Solid density [kg/m³].
+    """
+    a = np.sum(np.asarray(areas, dtype=float), axis=-1)
+    v = np.sum(np.asarray(volumes, dtype=float), axis=-1)
+    if np.any(v <= 0):
+        raise ValueError("the particles have no volume")
+    return a / (rho_s * v)
+
+
+def kozeny_carman_conductivity(
+    porosity,
+    specific_surface,
+    rho_s: float,
+    A: float | None = None,
+    rho_w: float = RHO_W,
+    mu: float = MU_WATER,
+    g: float = G,
+) -> np.ndarray:
+    """Kozeny–Carman hydraulic conductivity [m/s] (eq. 4.8; Chapuis & Aubertin 2003).
+
+    .. math:: K = \\frac{A\\, n^3}{D_R^2 S_s^2 (1 - n)^2},\\qquad D_R = \\gamma_s/\\gamma_w
+
+    with S_s in m²/kg. ``A`` is dimensional (m⁵ s⁻¹ kg⁻²). The classical Kozeny–Carman law,
+    k = n³ / (C_KC (1 − n)² S_v²) with S_v = ρ_s S_s the surface per solid volume and
+    C_KC = 5, gives ``A = g / (μ ρ_w C_KC)`` ≈ 1.96 for water at 20 °C: the default.
+    Chapter 3 of the thesis quotes K = 1.34e-3 m/s for its fine layer (n = 0.37, d = 0.346 mm,
+    ρ_s = 2500 kg/m³), which corresponds to A = 10^0.5 ≈ 3.16 (Chapuis & Aubertin's constant);
+    the range 0.29–0.51 quoted with eq. 4.8 is in other units.
+
+    Parameters
+    ----------
+    porosity : array_like
+        Porosity n in (0, 1).
+    specific_surface : array_like
+        S_s, total surface / total solid mass [m²/kg].
+    rho_s : float
+        Solid density [kg/m³] (D_R = ρ_s / ρ_w).
+    A : float, optional
+        Empirical factor [m⁵ s⁻¹ kg⁻²]; default g / (5 μ ρ_w).
+    rho_w, mu, g : float
+        Water density [kg/m³], viscosity [Pa·s], gravity [m/s²].
+    """
+    n = _check_porosity(porosity)
+    if np.any(n <= 0):
+        raise ValueError("porosity must be > 0 for a Kozeny–Carman conductivity")
+    ss = np.asarray(specific_surface, dtype=float)
+    if np.any(~(ss > 0)):
+        raise ValueError(f"specific_surface must be > 0 m²/kg, got {specific_surface!r}")
+    if A is None:
+        A = g / (5.0 * mu * rho_w)
+    dr = rho_s / rho_w
+    return A * n**3 / (dr**2 * ss**2 * (1 - n) ** 2)
+
+
+def specific_surface_binary(porosity, omega, R, r, rho_s: float) -> np.ndarray:
+    """Specific surface of a coarse/fine sphere mixture [m²/kg] (eq. 4.12).
+
+    .. math:: S_s = \\frac{1}{\\rho_s}\\,\\frac{3\\Omega/R + 3(1 - n - \\Omega)/r}{1 - n}
+
+    Parameters
+    ----------
+    porosity : array_like
+        Porosity n.
+    omega : array_like
+        Volume fraction of large particles Ω (of the whole volume).
+    R, r : float
+        Large and fine particle radii [m].
+    rho_s : float
+        Solid density [kg/m³].
+    """
+    n = _check_porosity(porosity)
+    om = np.asarray(omega, dtype=float)
+    if np.any(om < 0) or np.any(om > 1 - n + 1e-12):
+        raise ValueError(f"omega must be in [0, 1 - n], got {omega!r}")
+    return (3 * om / R + 3 * (1 - n - om) / r) / (rho_s * (1 - n))
+
+
+def permeability_from_conductivity(conductivity, rho_w: float = RHO_W, mu: float = MU_WATER, g=G):
+    """Intrinsic permeability k = K μ / (ρ_w g) [m²]."""
+    return np.asarray(conductivity, dtype=float) * mu / (rho_w * g)
+
+
+def _check_porosity(porosity) -> np.ndarray:
+    n = np.asarray(porosity, dtype=float)
+    if np.any(~np.isfinite(n)) or np.any(n < 0) or np.any(n >= 1):
+        raise ValueError(f"porosity must be in [0, 1), got {porosity!r}")
+    return n

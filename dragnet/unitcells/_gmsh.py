@@ -1,0 +1,469 @@
+"""gmsh OCC geometry and mesh of a unit cell's fluid domain.
+
+Follows dolfinx's gmsh demo: :func:`build` adds the geometry and physical groups to a gmsh
+model and returns the tags; :func:`generate_mesh` meshes it; :func:`mesh_cell` does both
+(on rank 0 only) and hands the mesh to dolfinx.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import time
+from dataclasses import dataclass, field, replace
+from itertools import combinations
+
+import numpy as np
+
+from ._cell import FACES, UnitCell
+
+__all__ = [
+    "MeshParams",
+    "RESOLUTIONS",
+    "CellTags",
+    "MeshStats",
+    "build",
+    "set_size_field",
+    "generate_mesh",
+    "gmsh_session",
+]
+
+log = logging.getLogger(__name__)
+
+
+@dataclass(frozen=True)
+class MeshParams:
+    """Mesh-size settings. Lengths relative to L unless stated; ``scale`` multiplies all sizes.
+
+    Attributes
+    ----------
+    order : int
+        Geometry (and mesh) order: 2 gives curved 10-node tetrahedra.
+    h_bulk : float
+        Largest element size / L, away from every surface.
+    h_large : float
+        Element size / L on the large spheres.
+    small_n : float
+        Elements per small-sphere diameter (h_small = d / small_n, capped by h_large).
+    growth : float
+        Size gradient: size grows by ``growth`` × distance away from a sphere.
+    gap_n : float
+        Elements across a narrow gap of the skeleton (two large spheres, or a sphere and its
+        mirror image); the near-contact fluid is almost stagnant, so one suffices.
+    gap_n_small : float
+        Elements across a gap between the small sphere and a neighbour.
+    h_min : float
+        Floor of the gap sizes / L.
+    scale : float
+        Global factor on every size (refinement levels of a convergence study).
+    algorithm3d : int
+        gmsh 3-D algorithm (10 = HXT, 1 = Delaunay); Delaunay is tried when HXT fails.
+    threads : int
+        gmsh threads. 1 (default) makes meshes reproducible.
+    """
+
+    order: int = 2
+    h_bulk: float = 0.1
+    h_large: float = 0.05
+    small_n: float = 6.0
+    growth: float = 0.3
+    gap_n: float = 1.0
+    gap_n_small: float = 2.0
+    h_min: float = 0.004
+    scale: float = 1.0
+    algorithm3d: int = 10
+    threads: int = 1
+
+    def __post_init__(self):
+        if self.order not in (1, 2):
+            raise ValueError(f"order={self.order!r} must be 1 or 2")
+        for name in (
+            "h_bulk", "h_large", "small_n", "growth", "gap_n", "gap_n_small", "h_min", "scale"
+        ):
+            v = getattr(self, name)
+            if not (isinstance(v, int | float) and math.isfinite(v) and v > 0):
+                raise ValueError(f"{name}={v!r} must be a finite number > 0")
+        if self.threads < 1:
+            raise ValueError(f"threads={self.threads!r} must be >= 1")
+
+    def refined(self, factor: float) -> MeshParams:
+        """The same settings with every size multiplied by ``factor``."""
+        return replace(self, scale=self.scale * factor)
+
+
+#: Named resolutions; ``production`` is chosen by the convergence study (benchmarks/).
+RESOLUTIONS = {
+    "coarse": MeshParams(scale=1.6),
+    "production": MeshParams(),
+    "fine": MeshParams(scale=0.6),
+}
+
+
+@dataclass(frozen=True)
+class CellTags:
+    """Physical-group tags of a built cell.
+
+    Attributes
+    ----------
+    fluid : int
+        Volume tag of the fluid.
+    spheres : dict
+        Sphere name -> surface physical tag (all pieces of a cut sphere share it).
+    faces : dict
+        Face name (inlet, outlet, x0, x1, z0, z1) -> surface physical tag.
+    surfaces : dict
+        Physical tag -> gmsh surface entity tags.
+    """
+
+    fluid: int
+    spheres: dict[str, int]
+    faces: dict[str, int]
+    surfaces: dict[int, list[int]] = field(repr=False)
+
+    @property
+    def names(self) -> dict[int, str]:
+        """Physical tag -> name."""
+        out = {t: n for n, t in self.spheres.items()}
+        out.update({t: n for n, t in self.faces.items()})
+        out[self.fluid] = "fluid"
+        return out
+
+
+@dataclass(frozen=True)
+class MeshStats:
+    """Statistics of a generated mesh.
+
+    Attributes
+    ----------
+    n_nodes, n_cells : int
+        Mesh nodes (incl. high-order) and tetrahedra.
+    order : int
+        Element order.
+    h_min, h_max : float
+        Shortest and longest tetrahedron edge [m] (vertices only).
+    quality_min, quality_mean : float
+        Shape quality 6√2·V/ℓ_rms³ of the straight tetrahedra (1 regular, 0 flat).
+    fluid_volume : float
+        Meshed fluid volume [m³] (curved elements).
+    geometric_volume : float
+        Fluid volume of the OCC geometry [m³].
+    wall_time_s : float
+        Meshing time [s].
+    """
+
+    n_nodes: int
+    n_cells: int
+    order: int
+    h_min: float
+    h_max: float
+    quality_min: float
+    quality_mean: float
+    fluid_volume: float
+    geometric_volume: float
+    wall_time_s: float
+
+
+_FACE_TAG0 = 1
+_SPHERE_TAG0 = 100
+_FLUID_TAG = 1000
+_NECK_OVERLAP = 0.0  # × neck radius
+
+
+def build(model, cell: UnitCell) -> CellTags:
+    """Add the OCC geometry of the fluid domain of ``cell`` and its physical groups to ``model``.
+
+    Every sphere gets its own physical group named after it (``small`` for the small sphere;
+    pieces of a cut sphere and its contact necks share it), each face one group (``inlet``,
+    ``outlet``, ``x0``, ``x1``, ``z0``, ``z1``) and the fluid the volume group ``fluid``.
+
+    Parameters
+    ----------
+    model : gmsh.model
+        An initialised gmsh model (``gmsh.model``).
+    cell : UnitCell
+        The cell.
+
+    Returns
+    -------
+    CellTags
+    """
+    occ = model.occ
+    L = cell.L
+    box = occ.addBox(0, 0, 0, L, L, L)
+    tools = []
+    for s in cell.large:
+        body = [(3, occ.addSphere(*s.center, s.radius))]
+        necks = [n for n in cell.necks if n.owner == s.name]
+        if necks:
+            # Fuse each sphere with its half-necks first: the tangent point of two touching
+            # spheres is then inside the necks, and neighbours meet on a shared flat disk
+            # (a configuration OCC's booleans handle, unlike the bare point contact).
+            cyl = []
+            for n in necks:
+                overlap = _NECK_OVERLAP * n.radius  # starts just past the contact plane
+                length = 3 * n.height + overlap  # reaches well inside the owner
+                start = n.point - n.axis * overlap
+                cyl.append((3, occ.addCylinder(*start, *(n.axis * length), n.radius)))
+            body, _ = occ.fuse(body, cyl)
+        tools.extend(body)
+    if cell.small is not None:
+        tools.append((3, occ.addSphere(*cell.small.center, cell.small.radius)))
+    out, _ = occ.cut([(3, box)], tools)
+    occ.synchronize()
+    vols = [t for d, t in out if d == 3]
+    if not vols:
+        raise RuntimeError("the OCC cut left no fluid volume")
+
+    surf_owner: dict[int, str] = {}
+    for _, s in model.getBoundary([(3, v) for v in vols], combined=True, oriented=False):
+        surf_owner[s] = _classify_surface(model, s, cell)
+    names_faces = list(FACES)
+    sphere_names = [s.name for s in cell.large] + (["small"] if cell.small else [])
+    faces, spheres, surfaces = {}, {}, {}
+    for k, name in enumerate(names_faces):
+        ents = sorted(s for s, o in surf_owner.items() if o == name)
+        if not ents:
+            raise RuntimeError(f"face '{name}' has no surface after the boolean cut")
+        tag = _FACE_TAG0 + k
+        model.addPhysicalGroup(2, ents, tag)
+        model.setPhysicalName(2, tag, name)
+        faces[name], surfaces[tag] = tag, ents
+    for k, name in enumerate(sphere_names):
+        ents = sorted(s for s, o in surf_owner.items() if o == name)
+        if not ents:
+            continue  # a sphere entirely outside the fluid cannot happen for valid cells
+        tag = _SPHERE_TAG0 + k
+        model.addPhysicalGroup(2, ents, tag)
+        model.setPhysicalName(2, tag, name)
+        spheres[name], surfaces[tag] = tag, ents
+    model.addPhysicalGroup(3, vols, _FLUID_TAG)
+    model.setPhysicalName(3, _FLUID_TAG, "fluid")
+    return CellTags(_FLUID_TAG, spheres, faces, surfaces)
+
+
+def _classify_surface(model, s: int, cell: UnitCell) -> str:
+    """Owner of a boundary surface: a face name or a sphere name."""
+    L = cell.L
+    kind = model.getType(2, s)
+    xmin, ymin, zmin, xmax, ymax, zmax = model.getBoundingBox(2, s)
+    lo, hi = np.array([xmin, ymin, zmin]), np.array([xmax, ymax, zmax])
+    if kind == "Plane":
+        for name, (axis, frac) in FACES.items():
+            mid = 0.5 * (lo[axis] + hi[axis])  # OCC pads bounding boxes by ~1e-7
+            if hi[axis] - lo[axis] < 1e-4 * L and abs(mid - frac * L) < 1e-4 * L:
+                return name
+        raise RuntimeError(f"plane surface {s} is not on a cell face (bbox {lo}, {hi})")
+    # a point on the surface: its parametric centre (inside the trimmed patch for OCC faces
+    # is not guaranteed, but the untrimmed sphere/cylinder carries the same centre and radius)
+    umin, umax = model.getParametrizationBounds(2, s)
+    pt = np.array(model.getValue(2, s, [(umin[0] + umax[0]) / 2, (umin[1] + umax[1]) / 2]))
+    if kind == "Sphere":
+        cands = [(s_.name, s_.center, s_.radius) for s_ in cell.large]
+        if cell.small is not None:
+            cands.append(("small", np.asarray(cell.small.center), cell.small.radius))
+        err = [abs(np.linalg.norm(pt - c) - r) / r for _, c, r in cands]
+        k = int(np.argmin(err))
+        if err[k] > 1e-6:
+            raise RuntimeError(f"sphere surface {s} matches no sphere (best rel. error {err[k]})")
+        return cands[k][0]
+    # neck cylinders (or spline patches): the owner is the sphere whose neck it is
+    centre = 0.5 * (lo + hi)
+    best = min(cell.necks, key=lambda n: np.linalg.norm(n.point + n.axis * n.height - centre))
+    return best.owner
+
+
+def _num(v: float) -> str:
+    """A number gmsh's mathex parses: fixed point, no exponent, no double sign."""
+    return f"{v:.12f}".rstrip("0").rstrip(".") or "0"
+
+
+def _dist_expr(c, r) -> str:
+    terms = "+".join(
+        f"({q}{'-' if v >= 0 else '+'}{_num(abs(v))})^2" for q, v in zip("xyz", c, strict=True)
+    )
+    return f"(Sqrt({terms})-{_num(r)})"
+
+
+def set_size_field(model, cell: UnitCell, mp: MeshParams) -> int:
+    """Install the background size field; returns the field tag.
+
+    Size = min over: ``h_large + growth·dist`` to every large sphere, ``h_small + growth·dist``
+    to the small sphere, ``max(h_min, (dist_A + dist_B) / gap_n)`` for every pair of nearby
+    surfaces A, B (spheres and their mirror/periodic images: the local gap width), and
+    ``h_bulk``. All distances are analytic (MathEval), so the field is exact and cheap.
+    """
+    L, s = cell.L, mp.scale
+    h_bulk, h_large = mp.h_bulk * L * s, mp.h_large * L * s
+    h_small = min(cell.small.diameter / mp.small_n * s, h_large) if cell.small else h_large
+    h_min = min(mp.h_min * L * s, h_small)
+    g = mp.growth
+    fl = model.mesh.field
+    ids = []
+
+    def add(expr: str):
+        f = fl.add("MathEval")
+        fl.setString(f, "F", expr)
+        ids.append(f)
+
+    add(_num(h_bulk))
+    R = cell.large[0].radius
+    lattice = [(n, c) for n, c in cell._lattice(R)]
+    near = [
+        (n, c)
+        for n, c in lattice
+        if np.all(c > -R - h_bulk) and np.all(c < L + R + h_bulk)  # touches the cell
+    ]
+    for n, c in near:
+        if np.all(c >= -R) and np.all(c <= L + R):
+            add(f"{_num(h_large)}+{_num(g)}*{_dist_expr(c, R)}")
+    bodies = [(c, R) for _, c in near]
+    if cell.small is not None:
+        cs, rs = np.asarray(cell.small.center), cell.small.radius
+        add(f"{_num(h_small)}+{_num(g)}*{_dist_expr(cs, rs)}")
+        bodies_small = [(cs, rs)]
+        for axis, frac in FACES.values():  # mirror images of the small sphere near a face
+            m = cs.copy()
+            m[axis] = 2 * frac * L - m[axis]
+            bodies_small.append((m, rs))
+    else:
+        bodies_small = []
+    pairs = []
+    for (ca, ra), (cb, rb) in combinations(bodies, 2):
+        gap = np.linalg.norm(ca - cb) - ra - rb
+        if gap < mp.gap_n * h_large and _pair_near_cell(ca, cb, L):
+            pairs.append((ca, ra, cb, rb, mp.gap_n))
+    for ca, ra in bodies_small[:1]:
+        for cb, rb in bodies + bodies_small[1:]:
+            gap = np.linalg.norm(ca - cb) - ra - rb
+            if gap < mp.gap_n_small * h_large:
+                pairs.append((ca, ra, cb, rb, mp.gap_n_small))
+    for ca, ra, cb, rb, n in pairs:
+        add(f"Max({_num(h_min)},({_dist_expr(ca, ra)}+{_dist_expr(cb, rb)})*{_num(s / n)})")
+    fmin = fl.add("Min")
+    fl.setNumbers(fmin, "FieldsList", ids)
+    fl.setAsBackgroundMesh(fmin)
+    log.debug("size field: %d MathEval fields, %d gap pairs", len(ids), len(pairs))
+    return fmin
+
+
+def _pair_near_cell(ca, cb, L) -> bool:
+    mid = 0.5 * (ca + cb)
+    return bool(np.all(mid >= -1e-9 * L) and np.all(mid <= L * (1 + 1e-9)))
+
+
+def generate_mesh(model, cell: UnitCell, mp: MeshParams | None = None) -> MeshStats:
+    """Mesh the built model: size field, 3-D mesh, optional order 2; returns statistics."""
+    import gmsh
+
+    mp = mp or RESOLUTIONS["production"]
+    t0 = time.perf_counter()
+    for k, v in (
+        ("General.NumThreads", mp.threads),
+        ("Mesh.MeshSizeExtendFromBoundary", 0),
+        ("Mesh.MeshSizeFromPoints", 0),
+        ("Mesh.MeshSizeFromCurvature", 0),
+        ("Mesh.Algorithm", 6),
+        ("Mesh.Algorithm3D", mp.algorithm3d),
+        ("Mesh.Optimize", 1),
+        ("Mesh.HighOrderOptimize", 0),
+    ):
+        gmsh.option.setNumber(k, v)
+    set_size_field(model, cell, mp)
+    try:
+        model.mesh.generate(3)
+    except Exception as err:  # noqa: BLE001 - gmsh raises bare Exception
+        if mp.algorithm3d == 1:
+            raise
+        log.warning("3-D algorithm %d failed (%s); retrying with Delaunay", mp.algorithm3d, err)
+        model.mesh.clear()
+        gmsh.option.setNumber("Mesh.Algorithm3D", 1)
+        model.mesh.generate(3)
+    if mp.order == 2:
+        model.mesh.setOrder(2)
+    wall = time.perf_counter() - t0
+    return _mesh_stats(model, cell, mp.order, wall)
+
+
+def _mesh_stats(model, cell, order, wall) -> MeshStats:
+    etypes, etags, enodes = model.mesh.getElements(3)
+    tets = [(t, tg, nd) for t, tg, nd in zip(etypes, etags, enodes, strict=True) if t in (4, 11)]
+    if not tets:
+        raise RuntimeError("gmsh produced no tetrahedra")
+    et, tags, nodes = tets[0]
+    n_cells = len(tags)
+    npe = 4 if et == 4 else 10
+    nodes = np.asarray(nodes).reshape(n_cells, npe)[:, :4]
+    ntags, coords, _ = model.mesh.getNodes()
+    xyz = np.zeros((int(ntags.max()) + 1, 3))
+    xyz[ntags.astype(int)] = coords.reshape(-1, 3)
+    v = xyz[nodes.astype(int)]
+    edges = [(0, 1), (0, 2), (0, 3), (1, 2), (1, 3), (2, 3)]
+    lens = np.stack([np.linalg.norm(v[:, a] - v[:, b], axis=1) for a, b in edges], axis=1)
+    # shape quality 6√2·V/ℓ_rms³ of the straight tetrahedra: 1 for a regular one, 0 degenerate
+    e1, e2, e3 = v[:, 1] - v[:, 0], v[:, 2] - v[:, 0], v[:, 3] - v[:, 0]
+    vol_lin = np.abs(np.einsum("ij,ij->i", e1, np.cross(e2, e3))) / 6
+    q = 6 * np.sqrt(2) * vol_lin / np.sqrt(np.mean(lens**2, axis=1)) ** 3
+    # curved volume from the Jacobian determinants at a degree-2 rule (exact for P2 maps' det
+    # up to degree 3 within 1e-6 here)
+    vol = 0.0
+    try:
+        pts, w = model.mesh.getIntegrationPoints(et, "Gauss4")
+        _, dets, _ = model.mesh.getJacobians(et, pts)
+        vol = float(np.sum(np.asarray(dets).reshape(n_cells, -1) @ np.asarray(w)))
+    except Exception:  # noqa: BLE001
+        vol = float("nan")
+    vols = model.getEntities(3)
+    geo = float(sum(model.occ.getMass(3, t) for _, t in vols))
+    return MeshStats(
+        n_nodes=len(ntags),
+        n_cells=n_cells,
+        order=order,
+        h_min=float(lens.min()),
+        h_max=float(lens.max()),
+        quality_min=float(q.min()),
+        quality_mean=float(q.mean()),
+        fluid_volume=vol,
+        geometric_volume=geo,
+        wall_time_s=wall,
+    )
+
+
+class gmsh_session:
+    """Context manager: initialise gmsh quietly (single-threaded) and finalise it after."""
+
+    def __init__(self, verbosity: int = 0):
+        self.verbosity = verbosity
+
+    def __enter__(self):
+        import gmsh
+
+        self._owns = not gmsh.isInitialized() if hasattr(gmsh, "isInitialized") else True
+        if self._owns:
+            if _accepts_read_config():
+                gmsh.initialize(readConfigFiles=False)
+            else:
+                gmsh.initialize()
+        gmsh.option.setNumber("General.Terminal", 1 if self.verbosity else 0)
+        gmsh.option.setNumber("General.Verbosity", self.verbosity)
+        gmsh.model.add("dragnet_cell")
+        return gmsh
+
+    def __exit__(self, *exc):
+        import gmsh
+
+        if self._owns:
+            gmsh.finalize()
+        else:
+            gmsh.model.remove()
+        return False
+
+
+def _accepts_read_config() -> bool:
+    import inspect
+
+    import gmsh
+
+    try:
+        return "readConfigFiles" in inspect.signature(gmsh.initialize).parameters
+    except (TypeError, ValueError):
+        return False

@@ -1,0 +1,123 @@
+"""From a unit cell to a distributed dolfinx mesh with tags, and to files for ParaView."""
+
+from __future__ import annotations
+
+import logging
+import os
+from dataclasses import dataclass
+from pathlib import Path
+
+from ._cell import UnitCell
+from ._gmsh import RESOLUTIONS, CellTags, MeshParams, MeshStats, build, generate_mesh, gmsh_session
+
+__all__ = ["CellMesh", "mesh_cell", "write_msh"]
+
+log = logging.getLogger(__name__)
+
+
+@dataclass(frozen=True)
+class CellMesh:
+    """A meshed cell on a communicator.
+
+    Attributes
+    ----------
+    cell : UnitCell
+        The geometry.
+    mesh : dolfinx.mesh.Mesh
+        Distributed mesh (curved when ``params.order == 2``).
+    cell_tags, facet_tags : dolfinx.mesh.MeshTags
+        Volume and facet physical groups (tags as in ``tags``).
+    tags : CellTags
+        Physical-group tags and names.
+    stats : MeshStats
+        Statistics from gmsh (computed on rank 0, broadcast).
+    params : MeshParams
+        The mesh settings used.
+    """
+
+    cell: UnitCell
+    mesh: object
+    cell_tags: object
+    facet_tags: object
+    tags: CellTags
+    stats: MeshStats
+    params: MeshParams
+
+    def write_xdmf(self, path: str | os.PathLike) -> Path:
+        """Write mesh and tags to XDMF (+ .h5) for ParaView; returns the path."""
+        from dolfinx.io import XDMFFile
+
+        from dragnet._compat import write_meshtags
+
+        path = Path(path)
+        self.cell_tags.name = "cell_tags"
+        self.facet_tags.name = "facet_tags"
+        with XDMFFile(self.mesh.comm, str(path), "w") as f:
+            f.write_mesh(self.mesh)
+            self.mesh.topology.create_connectivity(2, 3)
+            write_meshtags(f, self.cell_tags, self.mesh)
+            write_meshtags(f, self.facet_tags, self.mesh)
+        return path
+
+
+def mesh_cell(
+    cell: UnitCell,
+    params: MeshParams | str = "production",
+    comm=None,
+    msh_path: str | os.PathLike | None = None,
+) -> CellMesh:
+    """Build and mesh ``cell`` with gmsh on rank 0 and distribute it with dolfinx.
+
+    Parameters
+    ----------
+    cell : UnitCell
+        The geometry.
+    params : MeshParams or str
+        Mesh settings or a name in :data:`RESOLUTIONS`.
+    comm : mpi4py communicator, optional
+        Defaults to ``MPI.COMM_WORLD``.
+    msh_path : path, optional
+        Also write the gmsh mesh (.msh) there.
+    """
+    from mpi4py import MPI
+
+    from dragnet._compat import model_to_mesh
+
+    comm = comm or MPI.COMM_WORLD
+    mp = _resolve(params)
+    tags = stats = None
+    with gmsh_session() as gmsh:
+        err = None
+        if comm.rank == 0:
+            try:
+                tags = build(gmsh.model, cell)
+                stats = generate_mesh(gmsh.model, cell, mp)
+                if msh_path is not None:
+                    write_msh(gmsh, msh_path)
+            except Exception as e:  # noqa: BLE001 - re-raised on every rank below
+                err = e
+        err = comm.bcast(err, root=0)
+        if err is not None:
+            raise RuntimeError(f"meshing failed for {cell.params}: {err}") from err
+        mesh, ct, ft = model_to_mesh(gmsh.model, comm, 0, gdim=3)
+    tags, stats = comm.bcast((tags, stats), root=0)
+    log.info("meshed %s: %d cells, %.2f s", cell.packing, stats.n_cells, stats.wall_time_s)
+    return CellMesh(cell, mesh, ct, ft, tags, stats, mp)
+
+
+def write_msh(gmsh, path) -> Path:
+    """Write the current gmsh model's mesh to ``path`` atomically."""
+    path = Path(path)
+    tmp = path.with_name(path.stem + ".tmp" + path.suffix)
+    gmsh.write(str(tmp))
+    os.replace(tmp, path)
+    return path
+
+
+def _resolve(params) -> MeshParams:
+    if isinstance(params, MeshParams):
+        return params
+    try:
+        return RESOLUTIONS[params]
+    except KeyError:
+        raise ValueError(f"resolution={params!r} is not one of {sorted(RESOLUTIONS)}") from None
