@@ -169,7 +169,7 @@ _FLUID_TAG = 1000
 _NECK_OVERLAP = 0.0  # × neck radius
 
 
-def build(model, cell: UnitCell) -> CellTags:
+def build(model, cell: UnitCell, periodic: bool = False) -> CellTags:
     """Add the OCC geometry of the fluid domain of ``cell`` and its physical groups to ``model``.
 
     Every sphere gets its own physical group named after it (``small`` for the small sphere;
@@ -182,6 +182,9 @@ def build(model, cell: UnitCell) -> CellTags:
         An initialised gmsh model (``gmsh.model``).
     cell : UnitCell
         The cell.
+    periodic : bool
+        Make the meshes of opposite faces identical (gmsh ``setPeriodic``), as the periodic
+        Stokes mode needs.
 
     Returns
     -------
@@ -238,6 +241,19 @@ def build(model, cell: UnitCell) -> CellTags:
         spheres[name], surfaces[tag] = tag, ents
     model.addPhysicalGroup(3, vols, _FLUID_TAG)
     model.setPhysicalName(3, _FLUID_TAG, "fluid")
+    if periodic:
+        for lo_name, hi_name, axis in (("x0", "x1", 0), ("inlet", "outlet", 1), ("z0", "z1", 2)):
+            lo_s, hi_s = surfaces[faces[lo_name]], surfaces[faces[hi_name]]
+            if len(lo_s) != len(hi_s):
+                raise RuntimeError(f"faces {lo_name}/{hi_name} differ: {lo_s} vs {hi_s}")
+            shift = np.zeros(3)
+            shift[axis] = L
+            key = lambda t: tuple(np.round(model.occ.getCenterOfMass(2, t), 9))  # noqa: E731
+            lo_s = sorted(lo_s, key=lambda t: key(t)[:axis] + key(t)[axis + 1 :])
+            hi_s = sorted(hi_s, key=lambda t: key(t)[:axis] + key(t)[axis + 1 :])
+            affine = np.eye(4)
+            affine[:3, 3] = shift
+            model.mesh.setPeriodic(2, hi_s, lo_s, affine.ravel().tolist())
     return CellTags(_FLUID_TAG, spheres, faces, surfaces)
 
 

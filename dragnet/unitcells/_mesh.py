@@ -33,6 +33,8 @@ class CellMesh:
         Statistics from gmsh (computed on rank 0, broadcast).
     params : MeshParams
         The mesh settings used.
+    periodic : bool
+        Whether opposite faces carry identical meshes.
     """
 
     cell: UnitCell
@@ -42,6 +44,7 @@ class CellMesh:
     tags: CellTags
     stats: MeshStats
     params: MeshParams
+    periodic: bool = False
 
     def write_xdmf(self, path: str | os.PathLike) -> Path:
         """Write mesh and tags to XDMF (+ .h5) for ParaView; returns the path."""
@@ -65,6 +68,7 @@ def mesh_cell(
     params: MeshParams | str = "production",
     comm=None,
     msh_path: str | os.PathLike | None = None,
+    periodic: bool = False,
 ) -> CellMesh:
     """Build and mesh ``cell`` with gmsh on rank 0 and distribute it with dolfinx.
 
@@ -78,6 +82,8 @@ def mesh_cell(
         Defaults to ``MPI.COMM_WORLD``.
     msh_path : path, optional
         Also write the gmsh mesh (.msh) there.
+    periodic : bool
+        Periodic face meshes (for the periodic Stokes mode).
     """
     from mpi4py import MPI
 
@@ -90,7 +96,7 @@ def mesh_cell(
         err = None
         if comm.rank == 0:
             try:
-                tags = build(gmsh.model, cell)
+                tags = build(gmsh.model, cell, periodic=periodic)
                 stats = generate_mesh(gmsh.model, cell, mp)
                 if msh_path is not None:
                     write_msh(gmsh, msh_path)
@@ -102,7 +108,7 @@ def mesh_cell(
         mesh, ct, ft = model_to_mesh(gmsh.model, comm, 0, gdim=3)
     tags, stats = comm.bcast((tags, stats), root=0)
     log.info("meshed %s: %d cells, %.2f s", cell.packing, stats.n_cells, stats.wall_time_s)
-    return CellMesh(cell, mesh, ct, ft, tags, stats, mp)
+    return CellMesh(cell, mesh, ct, ft, tags, stats, mp, periodic)
 
 
 def write_msh(gmsh, path) -> Path:

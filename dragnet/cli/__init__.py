@@ -1,0 +1,85 @@
+"""The ``dragnet`` command line.
+
+Each subcommand lives in its own module with a ``register(subparsers)`` function that adds its
+parser and sets ``func`` (called with the parsed arguments, returns an exit code). To add a
+command, write ``dragnet/cli/_name.py`` and add its module name to :data:`COMMANDS`.
+
+Importing this package is cheap: gmsh, dolfinx and friends are imported inside the command
+functions only.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import logging
+import sys
+
+from dragnet import __version__
+
+__all__ = ["COMMANDS", "build_parser", "main"]
+
+#: Modules of :mod:`dragnet.cli` that register a subcommand, in the order ``--help`` lists them.
+COMMANDS = (
+    "_mesh",
+    "_demo",
+)
+
+#: Exit code of a bad user input (as argparse uses for a bad command line).
+EXIT_USAGE = 2
+
+log = logging.getLogger("dragnet.cli")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The top-level parser with every registered subcommand."""
+    from ._common import verbosity_parent
+
+    parser = argparse.ArgumentParser(
+        prog="dragnet",
+        description=(
+            "Pore-scale Stokes drag on spheres in SC/BCC/FCC unit cells, coarse-grid drag "
+            "weights and a neural drag law for DEM. SI units throughout (metres)."
+        ),
+        parents=[verbosity_parent(top_level=True)],
+        epilog="Run 'dragnet COMMAND --help' for the options of a command.",
+    )
+    parser.add_argument("--version", action="version", version=f"dragnet {__version__}")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND", title="commands")
+    sub.required = True
+    for name in COMMANDS:
+        importlib.import_module(f"{__name__}.{name}").register(sub)
+    return parser
+
+
+def _setup_logging(verbose: int) -> None:
+    if verbose <= 0:
+        return
+    level = logging.INFO if verbose == 1 else logging.DEBUG
+    logging.basicConfig(
+        level=level, stream=sys.stderr, format="%(asctime)s %(levelname)s %(name)s: %(message)s"
+    )
+    logging.getLogger().setLevel(level)
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Run the ``dragnet`` command line; returns the exit code.
+
+    A bad user input (any :class:`ValueError`, e.g. a
+    :class:`dragnet.unitcells.PlacementError`) prints a one-line error on stderr and returns 2.
+    """
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    verbose = getattr(args, "verbose", 0) or 0
+    _setup_logging(verbose)
+    try:
+        return int(args.func(args) or 0)
+    except ValueError as err:
+        if verbose > 1:
+            log.exception("bad input")
+        msg = " ".join(str(err).split())  # one line, whatever the message
+        print(f"dragnet {args.command}: error: {msg}", file=sys.stderr)
+        return EXIT_USAGE
+    except KeyboardInterrupt:
+        print(f"dragnet {args.command}: interrupted", file=sys.stderr)
+        return 130

@@ -1,0 +1,217 @@
+"""Frozen result types of a Stokes solve."""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass, field
+
+import numpy as np
+
+from dragnet.unitcells import MeshStats
+
+__all__ = ["StokesParams", "SphereForce", "SolverInfo", "Timings", "StokesResult", "MODES"]
+
+MODES = ("cell", "periodic")
+
+
+@dataclass(frozen=True)
+class StokesParams:
+    """Physical and solver settings of a Stokes solve.
+
+    Attributes
+    ----------
+    mode : {"cell", "periodic"}
+        ``cell``: pressure ``dp`` on the inlet (y = 0), 0 on the outlet, zero tangential
+        velocity on both (the exact mirror-plane condition, see :func:`solve`), symmetry on the
+        lateral faces. ``periodic``: periodic in x, y, z, driven by a body force ``dp / L``.
+    mu : float
+        Dynamic viscosity [Pa·s].
+    dp : float
+        Pressure drop across the cell [Pa] (mean gradient ``dp / L`` in periodic mode).
+    solver : {"auto", "iterative", "direct"}
+        ``iterative``: MINRES with a block-diagonal preconditioner (algebraic multigrid on the
+        viscous block, pressure mass matrix); ``direct``: MUMPS LU; ``auto``: direct below
+        ``direct_max_dofs`` unknowns.
+    rtol : float
+        Relative residual tolerance of the iterative solver.
+    max_it : int
+        Iteration cap of the iterative solver.
+    direct_max_dofs : int
+        Threshold of ``auto``.
+    """
+
+    mode: str = "cell"
+    mu: float = 1.0e-3
+    dp: float = 1.0
+    solver: str = "auto"
+    rtol: float = 1.0e-10
+    max_it: int = 2000
+    direct_max_dofs: int = 60_000
+
+    def __post_init__(self):
+        if self.mode not in MODES:
+            raise ValueError(f"mode={self.mode!r} is not one of {MODES}")
+        if self.solver not in ("auto", "iterative", "direct"):
+            raise ValueError(f"solver={self.solver!r} is not one of ('auto', 'iterative', 'direct')")
+        for name in ("mu", "rtol"):
+            v = getattr(self, name)
+            if not (np.isfinite(v) and v > 0):
+                raise ValueError(f"{name}={v!r} must be a finite number > 0")
+        if not np.isfinite(self.dp):
+            raise ValueError(f"dp={self.dp!r} must be finite")
+        if self.max_it < 1:
+            raise ValueError(f"max_it={self.max_it!r} must be >= 1")
+
+
+@dataclass(frozen=True)
+class SphereForce:
+    """Hydrodynamic force on one physical sphere (all its pieces).
+
+    Attributes
+    ----------
+    name : str
+        Physical-group name.
+    F : tuple of float
+        Force [N] by the variational (residual) form, incl. the cut correction.
+    F_surface : tuple of float
+        Force [N] by the raw surface integral of σ·n, incl. the cut correction (diagnostic).
+    cut_correction : float
+        y-force [N] added for the sections cut by the inlet/outlet planes (SPEC §2).
+    fraction : float
+        Fraction of the sphere inside the cell.
+    """
+
+    name: str
+    F: tuple[float, float, float]
+    F_surface: tuple[float, float, float]
+    cut_correction: float
+    fraction: float
+
+
+@dataclass(frozen=True)
+class SolverInfo:
+    """What the linear solver did.
+
+    Attributes
+    ----------
+    kind : str
+        ``iterative`` or ``direct``.
+    ksp : str
+        PETSc KSP/PC description.
+    iterations : int
+        Krylov iterations (1 for direct).
+    residual : float
+        Final relative residual ‖b − Ax‖ / ‖b‖ (computed, not the preconditioned norm).
+    converged_reason : int
+        PETSc converged reason (> 0: converged).
+    """
+
+    kind: str
+    ksp: str
+    iterations: int
+    residual: float
+    converged_reason: int
+
+
+@dataclass(frozen=True)
+class Timings:
+    """Wall times [s] of the steps of one solve."""
+
+    mesh: float
+    assemble: float
+    solve: float
+    forces: float
+    total: float
+
+
+@dataclass(frozen=True)
+class StokesResult:
+    """Result of :func:`dragnet.stokes.solve`.
+
+    Attributes
+    ----------
+    packing : str
+        Packing of the cell.
+    params : StokesParams
+        Settings used.
+    forces : tuple of SphereForce
+        One per physical sphere (large spheres, then ``small``).
+    face_forces : dict
+        Face name -> force [N] of the fluid on that face (∫ σ·n with the fluid's outward
+        normal; a reaction of the symmetry or tangential constraint).
+    flux : float
+        Volumetric flux through the outlet [m³/s].
+    superficial_velocity : float
+        flux / L² [m/s].
+    permeability : float
+        k = μ U L / ΔP [m²].
+    balance_error : float
+        |Σ F_y(surface integral) − ΔP L²| / (ΔP L²).
+    balance_error_variational : float
+        The same for the variational forces (zero to solver tolerance by construction).
+    porosity : float
+        Porosity of the meshed geometry incl. the small sphere.
+    n_dofs : int
+        Unknowns (velocity + pressure).
+    mesh : MeshStats
+        Mesh statistics.
+    mesh_params : dict
+        The mesh settings (``dataclasses.asdict`` of MeshParams).
+    solver : SolverInfo
+        Linear-solver report.
+    timings : Timings
+        Wall times.
+    versions : dict
+        Versions of dolfinx, PETSc, gmsh, ... (provenance).
+    n_ranks : int
+        MPI ranks.
+    """
+
+    packing: str
+    params: StokesParams
+    forces: tuple[SphereForce, ...]
+    face_forces: dict
+    flux: float
+    superficial_velocity: float
+    permeability: float
+    balance_error: float
+    balance_error_variational: float
+    porosity: float
+    n_dofs: int
+    mesh: MeshStats
+    mesh_params: dict
+    solver: SolverInfo
+    timings: Timings
+    versions: dict = field(repr=False)
+    n_ranks: int = 1
+    L: float = 0.01
+
+    def force(self, name: str) -> SphereForce:
+        """The force on sphere ``name``."""
+        for f in self.forces:
+            if f.name == name:
+                return f
+        raise KeyError(f"no sphere named {name!r}; spheres: {[f.name for f in self.forces]}")
+
+    @property
+    def total_force(self) -> float:
+        """Reference total force on the packing, ΔP·L² [N]."""
+        return self.params.dp * self.L**2
+
+    @property
+    def small_drag(self) -> float:
+        """y-force on the small sphere [N] (variational form)."""
+        return self.force("small").F[1]
+
+    @property
+    def small_drag_normalized(self) -> float:
+        """Small-sphere drag / (ΔP L²)."""
+        return self.small_drag / self.total_force
+
+    def to_dict(self) -> dict:
+        """Plain-JSON representation."""
+        d = asdict(self)
+        d["small_drag"] = self.small_drag if any(f.name == "small" for f in self.forces) else None
+        d["small_drag_normalized"] = (
+            self.small_drag_normalized if d["small_drag"] is not None else None
+        )
+        return d

@@ -1,0 +1,422 @@
+"""Taylor–Hood P2/P1 Stokes flow in a unit cell's pore space and the drag on every sphere.
+
+Boundary conditions (SPEC §2):
+
+``cell`` mode
+    Inlet ``y = 0`` and outlet ``y = L``: pressure ``ΔP`` and ``0`` imposed weakly (natural
+    condition) together with zero tangential velocity (``u_x = u_z = 0``). For the skeleton,
+    inlet and outlet are mirror planes; reflecting the flow about them and reversing it is a
+    symmetry of the Stokes problem, so on those planes the tangential velocity vanishes and
+    the pressure is uniform: the cell is then an *exact* model of the infinite array (the
+    do-nothing condition alone is only close). Since ``u_t = 0`` and ``div u = 0`` give
+    ``∂u_n/∂n = 0`` there, the normal traction is exactly ``−p``. Lateral faces: symmetry
+    (``u·n = 0``, zero tangential traction). No-slip on every sphere.
+``periodic`` mode
+    Periodic in x, y and z (dolfinx_mpc, separate velocity and pressure spaces in a nest
+    system), driven by a uniform body force ``ΔP/L`` along +y; the pressure is the periodic
+    fluctuation, so each sphere also carries ``(ΔP/L)·V_i`` from the mean gradient.
+
+Forces: the variational (residual) form (see :mod:`._conventions`) and the raw surface
+integral, each with the cut-sphere correction: a section of a sphere cut by the inlet or
+outlet plane is interior to the physical sphere in the infinite array, where the opposite
+piece sits at a pressure lower by ΔP; each piece gets ``ΔP/2 × (its cut area)`` along +y
+(the mean-pressure convention, independent of the pressure datum), so that the forces of all
+spheres add up to ΔP·L².
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+
+import numpy as np
+
+from dragnet.unitcells import RESOLUTIONS, CellMesh, MeshParams, UnitCell, mesh_cell
+
+from ._conventions import force_from_residual, stress, traction_on_solid
+from ._results import SolverInfo, SphereForce, StokesParams, StokesResult, Timings
+
+__all__ = ["solve", "solve_mesh"]
+
+log = logging.getLogger(__name__)
+
+
+def solve(
+    cell: UnitCell,
+    resolution: MeshParams | str = "production",
+    params: StokesParams | None = None,
+    comm=None,
+) -> StokesResult:
+    """Mesh ``cell`` and solve Stokes flow in it.
+
+    Parameters
+    ----------
+    cell : UnitCell
+        Geometry (with or without small sphere).
+    resolution : MeshParams or str
+        Mesh settings or a name of :data:`dragnet.unitcells.RESOLUTIONS`.
+    params : StokesParams, optional
+        Physics and solver settings.
+    comm : MPI communicator, optional
+        Defaults to COMM_WORLD.
+
+    Returns
+    -------
+    StokesResult
+    """
+    params = params or StokesParams()
+    if isinstance(resolution, str) and resolution not in RESOLUTIONS:
+        raise ValueError(f"resolution={resolution!r} is not one of {sorted(RESOLUTIONS)}")
+    t0 = time.perf_counter()
+    cm = mesh_cell(cell, resolution, comm=comm, periodic=params.mode == "periodic")
+    t_mesh = time.perf_counter() - t0
+    return solve_mesh(cm, params, t_mesh=t_mesh)
+
+
+def solve_mesh(cm: CellMesh, params: StokesParams | None = None, t_mesh: float = 0.0):
+    """Solve on an existing :class:`~dragnet.unitcells.CellMesh`."""
+    import ufl
+    from dolfinx import fem
+    from mpi4py import MPI
+    from petsc4py import PETSc
+
+    from dragnet._compat import scalar_space, vector_space, versions
+
+    params = params or StokesParams()
+    periodic = params.mode == "periodic"
+    if periodic and cm.facet_tags is not None and not getattr(cm, "periodic", False):
+        raise ValueError("periodic mode needs a mesh built with periodic=True (matching faces)")
+    t0 = time.perf_counter()
+    msh, ft, tags, cell = cm.mesh, cm.facet_tags, cm.tags, cm.cell
+    comm = msh.comm
+    L, dp, mu_v = cell.L, params.dp, params.mu
+    fdim = msh.topology.dim - 1
+    msh.topology.create_connectivity(fdim, msh.topology.dim)
+    V, Q = vector_space(msh, 2), scalar_space(msh, 1)
+    u, v = ufl.TrialFunction(V), ufl.TestFunction(V)
+    p, q = ufl.TrialFunction(Q), ufl.TestFunction(Q)
+    mu = fem.Constant(msh, PETSc.ScalarType(mu_v))
+    n = ufl.FacetNormal(msh)
+    ds = ufl.Measure("ds", domain=msh, subdomain_data=ft)
+    dx = ufl.dx(domain=msh)
+
+    def eps(w):
+        return ufl.sym(ufl.grad(w))
+
+    zero_q = fem.Constant(msh, PETSc.ScalarType(0.0))
+    a_uu = 2 * mu * ufl.inner(eps(u), eps(v)) * dx
+    a_up = -p * ufl.div(v) * dx
+    a_pu = -q * ufl.div(u) * dx
+    if periodic:
+        f = fem.Constant(msh, np.array([0.0, dp / L, 0.0], dtype=PETSc.ScalarType))
+        L_u = ufl.inner(f, v) * dx
+        a_pp = zero_q * p * q * dx  # gives the pressure slave rows a diagonal
+    else:
+        p_in = fem.Constant(msh, PETSc.ScalarType(dp))
+        p_out = fem.Constant(msh, PETSc.ScalarType(0.0))
+        L_u = -p_in * ufl.dot(v, n) * ds(tags.faces["inlet"]) - p_out * ufl.dot(v, n) * ds(
+            tags.faces["outlet"]
+        )
+        a_pp = None
+    a = [[a_uu, a_up], [a_pu, a_pp]]
+    Lf = [L_u, zero_q * q * dx]
+    a_form, L_form = fem.form(a), fem.form(Lf)
+
+    # Dirichlet conditions: no-slip on all spheres; in cell mode the mirror-plane components.
+    sphere_facets = np.unique(
+        np.concatenate([ft.find(t) for t in tags.spheres.values()]).astype(np.int32)
+    )
+    zero3 = np.zeros(3, dtype=PETSc.ScalarType)
+    bcs = [fem.dirichletbc(zero3, fem.locate_dofs_topological(V, fdim, sphere_facets), V)]
+    if not periodic:
+        comp = {"inlet": (0, 2), "outlet": (0, 2), "x0": (0,), "x1": (0,), "z0": (2,), "z1": (2,)}
+        for face, comps in comp.items():
+            facets = ft.find(tags.faces[face])
+            for c in comps:
+                dofs = fem.locate_dofs_topological(V.sub(c), fdim, facets)
+                bcs.append(fem.dirichletbc(PETSc.ScalarType(0.0), dofs, V.sub(c)))
+
+    n_dofs = V.dofmap.index_map.size_global * V.dofmap.index_map_bs + Q.dofmap.index_map.size_global
+    kind = params.solver
+    if kind == "auto":
+        kind = "direct" if n_dofs <= params.direct_max_dofs else "iterative"
+    mpcs = _periodic_constraints(V, Q, ft, tags, L, bcs) if periodic else None
+    uh, ph, info, t_asm, t_solve = _solve_linear(
+        a_form, L_form, a, bcs, V, Q, mu, dx, kind, params, mpcs
+    )
+    t1 = time.perf_counter()
+
+    # --- forces -----------------------------------------------------------------------------
+    names = list(tags.spheres)
+    # residual of the momentum equation, R(v) = a((u_h, p_h), (v, 0)) − ℓ(v)
+    R = fem.form(
+        2 * mu * ufl.inner(eps(uh), eps(v)) * dx - ph * ufl.div(v) * dx - L_u
+    )
+    from dolfinx.fem.petsc import assemble_vector
+
+    r = assemble_vector(R)
+    r.ghostUpdate(addv=PETSc.InsertMode.ADD, mode=PETSc.ScatterMode.REVERSE)
+    n_own = V.dofmap.index_map.size_local
+    r_own = r.array_r.reshape(-1, 3)[:n_own]
+    # each wall dof belongs to one sphere; dofs on the rim shared by two necks are split
+    dofsets = {}
+    count = np.zeros(n_own)
+    for name in names:
+        d = fem.locate_dofs_topological(V, fdim, ft.find(tags.spheres[name]))
+        d = d[d < n_own]
+        dofsets[name] = d
+        count[d] += 1
+    F_var = {}
+    for name in names:
+        d = dofsets[name]
+        local = (r_own[d] / count[d, None]).sum(axis=0)
+        F_var[name] = force_from_residual(comm.allreduce(local, op=MPI.SUM))
+    r.destroy()
+
+    def surf(expr, tag):
+        return comm.allreduce(fem.assemble_scalar(fem.form(expr * ds(tag))), op=MPI.SUM)
+
+    t_sol = traction_on_solid(uh, ph, mu, n)
+    F_surf = {nm: np.array([surf(t_sol[k], tags.spheres[nm]) for k in range(3)]) for nm in names}
+    face_forces = {
+        fc: [surf(t_sol[k], tg) for k in range(3)] for fc, tg in tags.faces.items()
+    }
+    flux = surf(ufl.dot(uh, n), tags.faces["outlet"])
+    fluid_vol = comm.allreduce(fem.assemble_scalar(fem.form(1.0 * dx)), op=MPI.SUM)
+
+    # cut-sphere correction (cell mode) or mean-gradient force (periodic mode), per sphere
+    corr = {nm: 0.0 for nm in names}
+    if periodic:
+        vols = dict(cell.large_volumes)
+        if cell.small is not None:
+            vols["small"] = cell.small_volume
+        solid_mesh = L**3 - fluid_vol  # scale so that the mean-gradient forces sum exactly
+        scale = solid_mesh / sum(vols[nm] for nm in names)
+        for nm in names:
+            corr[nm] = dp / L * vols[nm] * scale
+    else:
+        for face in ("inlet", "outlet"):
+            cut = cell.cut_areas(face)
+            if not cut:
+                continue
+            fluid_area = surf(1.0, tags.faces[face])
+            scale = (L**2 - fluid_area) / sum(cut.values())  # the mesh's own cut area
+            for nm, area in cut.items():
+                corr[nm] += 0.5 * dp * area * scale
+    fractions = {s.name: s.fraction for s in cell.large}
+    fractions["small"] = 1.0
+    forces = []
+    for nm in names:
+        Fv = F_var[nm] + np.array([0.0, corr[nm], 0.0])
+        Fs = F_surf[nm] + np.array([0.0, corr[nm], 0.0])
+        forces.append(
+            SphereForce(nm, tuple(map(float, Fv)), tuple(map(float, Fs)), float(corr[nm]),
+                        fractions.get(nm, 1.0))
+        )
+    total = dp * L**2
+    bal_s = abs(sum(f.F_surface[1] for f in forces) - total) / abs(total) if total else 0.0
+    bal_v = abs(sum(f.F[1] for f in forces) - total) / abs(total) if total else 0.0
+    U = flux / L**2
+    t_forces = time.perf_counter() - t1
+    total_t = time.perf_counter() - t0 + t_mesh
+    from dataclasses import asdict
+
+    return StokesResult(
+        packing=cell.packing,
+        params=params,
+        forces=tuple(forces),
+        face_forces=face_forces,
+        flux=float(flux),
+        superficial_velocity=float(U),
+        permeability=float(mu_v * U * L / dp) if dp else float("nan"),
+        balance_error=float(bal_s),
+        balance_error_variational=float(bal_v),
+        porosity=float(fluid_vol / L**3),
+        n_dofs=int(n_dofs),
+        mesh=cm.stats,
+        mesh_params=asdict(cm.params),
+        solver=info,
+        timings=Timings(t_mesh, t_asm, t_solve, t_forces, total_t),
+        versions=versions(),
+        n_ranks=comm.size,
+        L=L,
+    )
+
+
+def _periodic_constraints(V, Q, ft, tags, L, bcs):
+    """dolfinx_mpc constraints: every upper face (x1, outlet, z1) is a slave of the lower one.
+
+    One relation wraps all coordinates at L to 0, so masters never are slaves (edges and
+    corners map straight to the lower corner): no constraint chains.
+    """
+    import dolfinx_mpc
+    from dolfinx import mesh as dmesh
+
+    upper = np.concatenate([ft.find(tags.faces[f]) for f in ("x1", "outlet", "z1")])
+    upper = np.unique(upper).astype(np.int32)
+    mt = dmesh.meshtags(V.mesh, V.mesh.topology.dim - 1, upper, np.full(len(upper), 1, np.int32))
+    tol = 1e-7 * L
+
+    def relation(x):
+        out = x.copy()
+        for k in range(3):
+            out[k] = np.where(x[k] > L - tol, x[k] - L, x[k])
+        return out
+
+    mpc = dolfinx_mpc.MultiPointConstraint(V)
+    mpc.create_periodic_constraint_topological(V, mt, 1, relation, bcs)
+    mpc.finalize()
+    mpc_q = dolfinx_mpc.MultiPointConstraint(Q)
+    mpc_q.create_periodic_constraint_topological(Q, mt, 1, relation, [])
+    mpc_q.finalize()
+    return mpc, mpc_q
+
+
+def _ksp_minres(comm, A, P, params, nullspace=None):
+    from petsc4py import PETSc
+
+    ksp = PETSc.KSP().create(comm)
+    ksp.setOperators(A, P)
+    ksp.setType("minres")
+    ksp.setTolerances(rtol=params.rtol, atol=1e-50, max_it=params.max_it)
+    pc = ksp.getPC()
+    pc.setType("fieldsplit")
+    pc.setFieldSplitType(PETSc.PC.CompositeType.ADDITIVE)
+    isets = P.getNestISs()
+    pc.setFieldSplitIS(("u", isets[0][0]), ("p", isets[0][1]))
+    ksp_u, ksp_p = pc.getFieldSplitSubKSP()
+    ksp_u.setType("preonly")
+    ksp_u.getPC().setType("hypre")
+    ksp_p.setType("preonly")
+    ksp_p.getPC().setType("jacobi")
+    opts = PETSc.Options()
+    # BoomerAMG settings for 3-D vector problems: stronger threshold, HMIS coarsening
+    pre = ksp_u.getOptionsPrefix() or ""
+    opts[f"{pre}pc_hypre_type"] = "boomeramg"
+    opts[f"{pre}pc_hypre_boomeramg_strong_threshold"] = 0.5
+    opts[f"{pre}pc_hypre_boomeramg_coarsen_type"] = "HMIS"
+    opts[f"{pre}pc_hypre_boomeramg_interp_type"] = "ext+i"
+    opts[f"{pre}pc_hypre_boomeramg_nodal_coarsen"] = 4
+    opts[f"{pre}pc_hypre_boomeramg_vec_interp_variant"] = 2
+    ksp_u.setFromOptions()
+    ksp_u.getPC().setFromOptions()
+    return ksp
+
+
+def _solve_linear(a_form, L_form, a_ufl, bcs, V, Q, mu, dx, kind, params, mpcs):
+    """Assemble and solve; returns (u_h, p_h, SolverInfo, t_assemble, t_solve)."""
+    import ufl
+    from dolfinx import fem
+    from dolfinx.fem import petsc as fp
+    from petsc4py import PETSc
+
+    from dragnet._compat import petsc_vec
+
+    comm = V.mesh.comm
+    t0 = time.perf_counter()
+    p, q = ufl.TrialFunction(Q), ufl.TestFunction(Q)
+    u, v = ufl.TrialFunction(V), ufl.TestFunction(V)
+    a_p = fem.form([[a_ufl[0][0], None], [None, (1.0 / mu) * p * q * dx]])
+    bcs_L = fem.bcs_by_block(fem.extract_function_spaces(L_form), bcs)
+    if mpcs is None:
+        if kind == "direct":
+            A = fp.assemble_matrix_block(a_form, bcs=bcs)
+            A.assemble()
+            b = fp.assemble_vector_block(L_form, a_form, bcs=bcs)
+        else:
+            A = fp.assemble_matrix_nest(a_form, bcs=bcs)
+            A.assemble()
+            P = fp.assemble_matrix_nest(a_p, bcs=bcs)
+            P.assemble()
+            b = fp.assemble_vector_nest(L_form)
+            fp.apply_lifting_nest(b, a_form, bcs=bcs)
+            for bs in b.getNestSubVecs():
+                bs.ghostUpdate(addv=PETSc.InsertMode.ADD, mode=PETSc.ScatterMode.REVERSE)
+            fp.set_bc_nest(b, bcs_L)
+        nsp = None
+    else:
+        import dolfinx_mpc
+
+        mpc, mpc_q = mpcs
+        A = dolfinx_mpc.create_matrix_nest(a_form, [mpc, mpc_q])
+        dolfinx_mpc.assemble_matrix_nest(A, a_form, [mpc, mpc_q], bcs)
+        A.assemble()
+        P = dolfinx_mpc.create_matrix_nest(a_p, [mpc, mpc_q])
+        dolfinx_mpc.assemble_matrix_nest(P, a_p, [mpc, mpc_q], bcs)
+        P.assemble()
+        b = dolfinx_mpc.create_vector_nest(L_form, [mpc, mpc_q])
+        dolfinx_mpc.assemble_vector_nest(b, L_form, [mpc, mpc_q])
+        bcs1 = fem.bcs_by_block(fem.extract_function_spaces(a_form, 1), bcs)
+        for i, bsub in enumerate(b.getNestSubVecs()):
+            cols = [j for j in range(2) if a_form[i][j] is not None]
+            dolfinx_mpc.apply_lifting(
+                bsub, [a_form[i][j] for j in cols], [bcs1[j] for j in cols], [mpc, mpc_q][i]
+            )
+            bsub.ghostUpdate(addv=PETSc.InsertMode.ADD, mode=PETSc.ScatterMode.REVERSE)
+        fp.set_bc_nest(b, bcs_L)
+        null = b.duplicate()
+        nu_, np_ = null.getNestSubVecs()
+        nu_.set(0.0)
+        with np_.localForm() as loc:
+            loc.set(1.0)
+            loc.array[mpc_q.slaves] = 0.0
+        null.normalize()
+        nsp = PETSc.NullSpace().create(vectors=[null])
+        A.setNullSpace(nsp)
+        nsp.remove(b)
+        if kind == "direct":
+            kind = "iterative"  # MUMPS on a nest with a null space is not worth the memory
+    t_asm = time.perf_counter() - t0
+
+    t0 = time.perf_counter()
+    x = b.duplicate()
+    if kind == "direct":
+        ksp = PETSc.KSP().create(comm)
+        ksp.setOperators(A)
+        ksp.setType("preonly")
+        pc = ksp.getPC()
+        pc.setType("lu")
+        pc.setFactorSolverType("mumps")
+        ksp.solve(b, x)
+        its, desc = 1, "preonly+lu(mumps)"
+    else:
+        ksp = _ksp_minres(comm, A, P, params)
+        ksp.solve(b, x)
+        its, desc = ksp.getIterationNumber(), "minres+fieldsplit(boomeramg|jacobi(Mp/mu))"
+    reason = ksp.getConvergedReason()
+    res = b.duplicate()
+    A.mult(x, res)
+    res.axpy(-1.0, b)
+    if nsp is not None:
+        nsp.remove(res)
+    bnorm = b.norm()
+    rel = res.norm() / bnorm if bnorm > 0 else res.norm()
+    t_solve = time.perf_counter() - t0
+    if reason < 0:
+        raise RuntimeError(f"{desc} did not converge (reason {reason}, relative residual {rel:.3e})")
+
+    uh = fem.Function(mpcs[0].function_space if mpcs else V)
+    ph = fem.Function(mpcs[1].function_space if mpcs else Q)
+    nu = V.dofmap.index_map.size_local * V.dofmap.index_map_bs
+    npl = Q.dofmap.index_map.size_local
+    if kind == "direct" and mpcs is None:
+        arr = x.array_r
+        uh.x.array[:nu] = arr[:nu]
+        ph.x.array[:npl] = arr[nu : nu + npl]
+    else:
+        xu, xp = x.getNestSubVecs()
+        uh.x.array[:nu] = xu.array_r[:nu]
+        ph.x.array[:npl] = xp.array_r[:npl]
+    uh.x.scatter_forward()
+    ph.x.scatter_forward()
+    if mpcs:
+        mpcs[0].backsubstitution(petsc_vec(uh))
+        mpcs[1].backsubstitution(petsc_vec(ph))
+        uh.x.scatter_forward()
+        ph.x.scatter_forward()
+    info = SolverInfo(kind, desc, int(its), float(rel), int(reason))
+    ksp.destroy()
+    return uh, ph, info, t_asm, t_solve
+
+
+_ = stress  # re-exported convention used by callers
