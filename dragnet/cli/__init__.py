@@ -31,11 +31,19 @@ EXIT_USAGE = 2
 log = logging.getLogger("dragnet.cli")
 
 
+class ArgumentParser(argparse.ArgumentParser):
+    """argparse with a one-line error message (exit code 2) instead of usage + error."""
+
+    def error(self, message):
+        """Print ``prog: error: message`` on stderr and exit with code 2."""
+        self.exit(EXIT_USAGE, f"{self.prog}: error: {message} (see '{self.prog} --help')\n")
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The top-level parser with every registered subcommand."""
     from ._common import verbosity_parent
 
-    parser = argparse.ArgumentParser(
+    parser = ArgumentParser(
         prog="dragnet",
         description=(
             "Pore-scale Stokes drag on spheres in SC/BCC/FCC unit cells, coarse-grid drag "

@@ -57,7 +57,8 @@ class MeshParams:
     scale : float
         Global factor on every size (refinement levels of a convergence study).
     algorithm3d : int
-        gmsh 3-D algorithm (10 = HXT, 1 = Delaunay); Delaunay is tried when HXT fails.
+        gmsh 3-D algorithm (1 = Delaunay, reproducible single-threaded; 10 = HXT, faster but
+        not reproducible run to run). Delaunay is tried when another one fails.
     threads : int
         gmsh threads. 1 (default) makes meshes reproducible.
     """
@@ -71,7 +72,7 @@ class MeshParams:
     gap_n_small: float = 2.0
     h_min: float = 0.004
     scale: float = 1.0
-    algorithm3d: int = 10
+    algorithm3d: int = 1
     threads: int = 1
 
     def __post_init__(self):

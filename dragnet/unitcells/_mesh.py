@@ -96,7 +96,10 @@ def mesh_cell(
         err = None
         if comm.rank == 0:
             try:
-                tags = build(gmsh.model, cell, periodic=periodic)
+                tags = build(gmsh.model, cell, periodic=False)
+                # periodic=True only records the intent: dolfinx_mpc's periodic constraint
+                # handles non-matching face meshes, and gmsh's setPeriodic fails on the
+                # differently parametrised neck circles of opposite faces.
                 stats = generate_mesh(gmsh.model, cell, mp)
                 if msh_path is not None:
                     write_msh(gmsh, msh_path)

@@ -1,0 +1,150 @@
+"""The ``dragnet`` command line, run as users run it: the venv's script in a subprocess."""
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+import dragnet
+
+SC_ARGS = ["--packing", "SC", "--d", "0.001", "--pos", "0.005", "0.005", "0.005"]
+
+
+def dragnet_cmd() -> list[str]:
+    """The ``dragnet`` script next to this interpreter (the venv's), else ``python -m dragnet``."""
+    exe = Path(sys.executable).with_name("dragnet")  # no resolve(): keep the venv's bin/
+    if exe.is_file() and os.access(exe, os.X_OK):
+        return [str(exe)]
+    return [sys.executable, "-m", "dragnet"]
+
+
+def run(*args, timeout=300) -> subprocess.CompletedProcess:
+    env = dict(os.environ, OMP_NUM_THREADS="1")
+    return subprocess.run(
+        dragnet_cmd() + list(args), capture_output=True, text=True, timeout=timeout, env=env
+    )
+
+
+def test_uses_the_venv_script():
+    venv_script = Path(sys.executable).with_name("dragnet")
+    if sys.prefix == sys.base_prefix:
+        pytest.skip("not running in a venv")
+    assert venv_script.is_file(), "dragnet script missing: run ./run setup"
+
+
+@pytest.mark.fem
+def test_mesh_json():
+    r = run("mesh", *SC_ARGS, "--resolution", "coarse", "--json")
+    assert r.returncode == 0, r.stderr
+    rec = json.loads(r.stdout)  # stdout is exactly one JSON document
+    assert isinstance(rec, dict)
+    for key in (
+        "packing", "d", "pos", "porosity_analytic", "porosity_design", "porosity_mesh",
+        "porosity_geometry", "physical_groups", "mesh", "cgm_v", "cgm_s", "d_over_D", "offsets",
+    ):
+        assert key in rec, key
+    assert rec["packing"] == "SC" and rec["d"] == 0.001 and rec["pos"] == [0.005] * 3
+    assert rec["porosity_mesh"] == pytest.approx(rec["porosity_analytic"], rel=2e-3)
+    assert rec["porosity_geometry"] == pytest.approx(rec["porosity_analytic"], rel=1e-6)
+    # the small sphere is solid: the design porosity is the skeleton's minus its share
+    assert rec["porosity_design"] < 1 - 3.14159 / 6
+    groups = rec["physical_groups"]
+    assert "small" in groups and "inlet" in groups and "outlet" in groups and "fluid" in groups
+    assert len(set(groups.values())) == len(groups)
+    m = rec["mesh"]
+    for key in ("n_nodes", "n_cells", "order", "h_min", "h_max", "quality_min", "quality_mean",
+                "fluid_volume", "geometric_volume", "wall_time_s"):
+        assert key in m, key
+    assert m["order"] == 2 and m["n_cells"] > 1000
+    assert rec["porosity_mesh"] == pytest.approx(m["fluid_volume"] / 0.01**3, rel=1e-12)
+    assert rec["d_over_D"] == pytest.approx(0.2)
+    assert 0 < rec["cgm_v"] < rec["cgm_s"] < 1
+    # the centre of the SC cell is (2.5, 2.5, 2.5) mm from the nearest sphere centre
+    assert [abs(rec["offsets"][k]) for k in ("dx", "dy", "dz")] == pytest.approx([0.0025] * 3)
+
+
+@pytest.mark.fem
+def test_demo_one_packing_json():
+    r = run("demo", "--packing", "BCC", "--json")
+    assert r.returncode == 0, r.stderr
+    recs = json.loads(r.stdout)
+    assert isinstance(recs, list) and len(recs) == 1
+    rec = recs[0]
+    assert rec["packing"] == "BCC" and rec["resolution"] == "coarse"
+    assert rec["porosity_design"] > rec["porosity_analytic"]  # the necks add solid
+    assert rec["porosity_mesh"] == pytest.approx(rec["porosity_analytic"], rel=2e-3)
+    assert {"small", "body", "inlet", "fluid"} <= set(rec["physical_groups"])
+    assert rec["mesh"]["n_cells"] > 1000 and 0 < rec["cgm_v"] < rec["cgm_s"] < 1
+    assert set(rec["timings_s"]) == {"geometry", "mesh"}
+
+
+@pytest.mark.parametrize(
+    "args, needle",
+    [
+        (["mesh", "--packing", "SC", "--d", "-1", "--pos", "0.005", "0.005", "0.005"],
+         "diameter=-1.0 must be a finite number > 0"),
+        (["mesh", "--packing", "SC", "--d", "0.003", "--pos", "0.0075", "0.0075", "0.0075"],
+         "overlaps large sphere 'sc_111'"),
+        (["mesh", "--packing", "SC", "--d", "0.001", "--pos", "0.005", "0.02", "0.005"],
+         "y=0.02 m is outside the cell, allowed (0, 0.01)"),
+        (["mesh", "--packing", "HCP", "--no-small"], "packing='HCP'"),
+        (["mesh", "--packing", "SC", "--no-small", "--skeleton-radius", "0.003"],
+         "allowed range (0, 0.0025]"),
+        (["mesh", "--packing", "SC", "--d", "0.001"], "--d and --pos are required"),
+        (["mesh", *SC_ARGS, "--resolution", "medium"], "invalid choice: 'medium'"),
+        (["demo", "--packing", "HCP"], "--packing='HCP'"),
+    ],
+    ids=["negative-d", "overlap", "outside", "packing", "skeleton-radius", "missing-pos",
+         "resolution", "demo-packing"],
+)
+def test_bad_input_exits_2_with_one_line(args, needle):
+    r = run(*args)
+    assert r.returncode == 2
+    assert r.stdout == ""
+    lines = r.stderr.strip().splitlines()
+    assert len(lines) == 1, r.stderr
+    assert needle in lines[0]
+    assert lines[0].startswith("dragnet")
+
+
+@pytest.mark.parametrize("args", [[], ["mesh"], ["demo"]])
+def test_help(args):
+    r = run(*args, "--help")
+    assert r.returncode == 0, r.stderr
+    assert r.stdout.startswith("usage: dragnet")
+    if not args:
+        assert "mesh" in r.stdout and "demo" in r.stdout
+    if args == ["mesh"]:
+        assert "--packing" in r.stdout and "--resolution" in r.stdout and "--json" in r.stdout
+
+
+def test_version():
+    r = run("--version")
+    assert r.returncode == 0 and r.stdout.strip() == f"dragnet {dragnet.__version__}"
+
+
+def test_main_in_process(capsys):
+    from dragnet.cli import main
+
+    assert main(["mesh", *SC_ARGS[:3], "-1", *SC_ARGS[4:]]) == 2
+    err = capsys.readouterr().err
+    assert "diameter=-1.0" in err and err.count("\n") == 1
+    with pytest.raises(SystemExit) as e:
+        main([])
+    assert e.value.code == 2
+
+
+def test_imports_are_light():
+    code = (
+        "import sys, dragnet, dragnet.unitcells, dragnet.cgm, dragnet.cli; "
+        "dragnet.cli.build_parser(); "
+        "heavy = [m for m in ('dolfinx', 'gmsh', 'torch', 'yade', 'ufl', 'ffcx', 'petsc4py', "
+        "'mpi4py') if m in sys.modules]; "
+        "print(','.join(heavy))"
+    )
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)
+    assert r.returncode == 0, r.stderr
+    assert r.stdout.strip() == "", f"heavy modules imported: {r.stdout.strip()}"

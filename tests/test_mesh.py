@@ -1,0 +1,146 @@
+"""Meshes of the three packings: volumes, areas, physical groups and file export."""
+
+import math
+
+import numpy as np
+import pytest
+
+from dragnet.unitcells import FACES, MeshParams, UnitCell
+
+pytestmark = pytest.mark.fem
+
+L = 0.01
+#: the demo's cells: one small sphere per packing
+CASES = {
+    "SC": (1e-3, (5e-3, 5e-3, 5e-3)),
+    "BCC": (1e-3, (5e-3, 1e-3, 1e-3)),
+    "FCC": (5e-4, (5e-3, 5e-3, 5e-3)),
+}
+#: coarse (= RESOLUTIONS["coarse"]): about 6 s (SC), 1 s (BCC), 7 s (FCC) of meshing
+PARAMS = MeshParams(scale=1.6)
+
+
+@pytest.fixture(scope="module")
+def meshes(tmp_path_factory):
+    """Each cell meshed once for the whole module, with its .msh export."""
+    from dragnet.unitcells import mesh_cell
+
+    out = {}
+    d = tmp_path_factory.mktemp("msh")
+    for packing, (dia, pos) in CASES.items():
+        cell = UnitCell.from_params(packing, d=dia, center=pos)
+        msh = d / f"{packing}.msh"
+        out[packing] = (mesh_cell(cell, PARAMS, msh_path=msh), msh)
+    return out
+
+
+@pytest.fixture(params=list(CASES))
+def cm(request, meshes):
+    return meshes[request.param][0]
+
+
+def _integrate(mesh, measure) -> float:
+    """∫ 1 over ``measure`` on ``mesh``, summed over ranks."""
+    from dolfinx import fem
+    from mpi4py import MPI
+
+    one = fem.Constant(mesh, 1.0)
+    local = fem.assemble_scalar(fem.form(one * measure))
+    return mesh.comm.allreduce(local, op=MPI.SUM)
+
+
+def _ds(cm):
+    import ufl
+
+    return ufl.Measure("ds", domain=cm.mesh, subdomain_data=cm.facet_tags)
+
+
+def test_fluid_volume_matches_analytic_porosity(cm):
+    import ufl
+
+    cell = cm.cell
+    vol = _integrate(cm.mesh, ufl.dx(domain=cm.mesh))
+    ref = cell.porosity() * L**3
+    assert vol == pytest.approx(ref, rel=2e-3)
+    # gmsh's measure (exact Gauss4 rule on the curved cells) agrees with dolfinx's default rule
+    assert cm.stats.fluid_volume == pytest.approx(vol, rel=1e-4)
+    assert cm.stats.geometric_volume == pytest.approx(ref, rel=1e-6)
+
+
+def test_sphere_areas_match_analytic(cm):
+    assert cm.stats.order == 2 and cm.mesh.geometry.cmap.degree == 2
+    cell, ds = cm.cell, _ds(cm)
+    for name, tag in cm.tags.spheres.items():
+        ref = cell.small_area if name == "small" else cell.large_areas[name]
+        area = _integrate(cm.mesh, ds(tag))
+        assert area == pytest.approx(ref, rel=5e-3), name
+
+
+def test_physical_groups_cover_the_boundary_once(cm):
+    from dolfinx.mesh import exterior_facet_indices
+
+    cell, ft = cm.cell, cm.facet_tags
+    names = {s.name for s in cell.large} | {"small"}
+    assert set(cm.tags.spheres) == names
+    assert set(cm.tags.faces) == set(FACES)
+    groups = {**cm.tags.spheres, **cm.tags.faces}
+    assert len(set(groups.values())) == len(groups)  # distinct tags
+    assert cm.tags.fluid not in groups.values()
+    for name, tag in groups.items():
+        n = cm.mesh.comm.allreduce(int(np.count_nonzero(ft.values == tag)))
+        assert n > 0, f"physical group {name!r} (tag {tag}) has no facet"
+    assert set(np.unique(ft.values)) <= set(groups.values())
+    assert ft.dim == cm.mesh.topology.dim - 1
+    # no facet twice, and every exterior facet carries a tag
+    assert len(np.unique(ft.indices)) == len(ft.indices)
+    tdim = cm.mesh.topology.dim
+    cm.mesh.topology.create_connectivity(tdim - 1, tdim)
+    ext = exterior_facet_indices(cm.mesh.topology)
+    assert np.isin(ext, ft.indices).all()
+    assert np.isin(ft.indices, ext).all()  # only boundary facets are tagged
+    assert np.all(cm.cell_tags.values == cm.tags.fluid)
+
+
+@pytest.mark.parametrize("face", ["inlet", "outlet"])
+def test_inlet_outlet_areas(cm, face):
+    cell = cm.cell
+    ref = L**2 - sum(cell.cut_areas(face).values())
+    area = _integrate(cm.mesh, _ds(cm)(cm.tags.faces[face]))
+    assert area == pytest.approx(ref, rel=5e-3)
+
+
+def test_lateral_faces_are_periodic_images(cm):
+    # x0/x1 and z0/z1 carry the same sections (the skeleton is periodic); equal areas
+    ds = _ds(cm)
+    a = {f: _integrate(cm.mesh, ds(cm.tags.faces[f])) for f in ("x0", "x1", "z0", "z1")}
+    assert a["x0"] == pytest.approx(a["x1"], rel=5e-3)
+    assert a["z0"] == pytest.approx(a["z1"], rel=5e-3)
+    assert all(0 < v < L**2 for v in a.values())
+
+
+def test_write_xdmf_and_msh(meshes, tmp_path):
+    from dolfinx.io import XDMFFile
+
+    cm, msh = meshes["BCC"]
+    assert msh.is_file() and msh.stat().st_size > 0
+    head = msh.read_text(errors="replace")[:20000]
+    assert head.startswith("$MeshFormat")
+    assert '"small"' in head and '"inlet"' in head and '"fluid"' in head  # $PhysicalNames
+    path = cm.write_xdmf(tmp_path / "cell.xdmf")
+    assert path.is_file() and path.with_suffix(".h5").is_file()
+    with XDMFFile(cm.mesh.comm, str(path), "r") as f:
+        mesh = f.read_mesh(name="mesh")
+        mesh.topology.create_connectivity(mesh.topology.dim - 1, mesh.topology.dim)
+        ft = f.read_meshtags(mesh, name="facet_tags")
+    imap = mesh.topology.index_map(mesh.topology.dim)
+    assert imap.size_global == cm.mesh.topology.index_map(3).size_global
+    assert mesh.geometry.cmap.degree == 2
+    n_tagged = mesh.comm.allreduce(len(ft.values))
+    assert n_tagged == cm.mesh.comm.allreduce(len(cm.facet_tags.values))
+    assert set(np.unique(ft.values)) == set(np.unique(cm.facet_tags.values))
+    # the file's mesh has the same volume
+    import ufl
+
+    vol = _integrate(mesh, ufl.dx(domain=mesh))
+    assert vol == pytest.approx(cm.stats.fluid_volume, rel=1e-9)
+    assert math.isfinite(vol)
