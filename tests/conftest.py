@@ -23,3 +23,9 @@ def run_mpi(n: int, args: list[str], timeout: float = 900) -> subprocess.Complet
                OMPI_ALLOW_RUN_AS_ROOT_CONFIRM="1", OMPI_MCA_rmaps_base_oversubscribe="1")
     return subprocess.run(mpirun_cmd(n) + [sys.executable] + args, capture_output=True,
                           text=True, timeout=timeout, env=env)
+
+
+@pytest.fixture
+def mpirun():
+    """``mpirun(n, args)``: run ``python args`` on n MPI ranks (CompletedProcess)."""
+    return run_mpi

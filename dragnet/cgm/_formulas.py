@@ -34,7 +34,7 @@ MU_WATER = 1.0e-3  #: dynamic viscosity of water [Pa·s]
 def _shares(x: np.ndarray, axis: int) -> np.ndarray:
     x = np.asarray(x, dtype=float)
     if np.any(~np.isfinite(x)) or np.any(x < 0):
-        raise ValueError(f"particle measures must be finite and >= 0, got min {np.min(x)!r}")
+        raise ValueError(f"particle measures must be finite and >= 0, got min {float(np.min(x))!r}")
     total = np.sum(x, axis=axis, keepdims=True)
     if np.any(total <= 0):
         raise ValueError("the particle measures of a volume sum to zero")
@@ -166,7 +166,7 @@ def darcy_total_drag(velocity, volume, conductivity, gamma_w: float = GAMMA_W) -
     v = np.asarray(velocity, dtype=float)
     k = np.asarray(conductivity, dtype=float)
     if np.any(k <= 0):
-        raise ValueError(f"conductivity must be > 0, got min {np.min(k)!r}")
+        raise ValueError(f"conductivity must be > 0, got min {float(np.min(k))!r}")
     scale = gamma_w * np.asarray(volume, dtype=float) / k
     return v * (scale[..., None] if v.ndim and v.shape[-1] == 3 and np.ndim(scale) else scale)
 

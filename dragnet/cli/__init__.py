@@ -22,6 +22,8 @@ __all__ = ["COMMANDS", "build_parser", "main"]
 #: Modules of :mod:`dragnet.cli` that register a subcommand, in the order ``--help`` lists them.
 COMMANDS = (
     "_mesh",
+    "_solve",
+    "_convergence",
     "_demo",
 )
 

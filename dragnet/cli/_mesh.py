@@ -11,7 +11,7 @@ from dragnet.unitcells import CONTACT_TREATMENTS, PACKINGS, RESOLUTIONS
 
 from ._common import add_command, cell_record, is_root, mesh_record, print_json, stdout_to_stderr
 
-__all__ = ["register", "run", "cell_from_args"]
+__all__ = ["register", "run", "cell_from_args", "add_cell_arguments"]
 
 log = logging.getLogger(__name__)
 
@@ -29,6 +29,22 @@ def register(subparsers) -> argparse.ArgumentParser:
             "physical groups and mesh statistics. Lengths in metres; flow along +y, inlet y=0."
         ),
     )
+    add_cell_arguments(p)
+    g = p.add_argument_group("mesh and output")
+    g.add_argument(
+        "--resolution",
+        choices=tuple(RESOLUTIONS),
+        default="production",
+        help="named mesh resolution (dragnet.unitcells.RESOLUTIONS)",
+    )
+    g.add_argument("--out", type=Path, metavar="FILE.xdmf", help="write mesh and tags to XDMF")
+    g.add_argument("--msh", type=Path, metavar="FILE.msh", help="write the gmsh mesh")
+    g.add_argument("--json", action="store_true", help="print one JSON object on stdout only")
+    return p
+
+
+def add_cell_arguments(p: argparse.ArgumentParser) -> None:
+    """The options describing one unit cell (shared by ``mesh`` and ``solve``)."""
     g = p.add_argument_group("cell")
     g.add_argument(
         "--packing",
@@ -77,17 +93,6 @@ def register(subparsers) -> argparse.ArgumentParser:
         metavar="C",
         help="smallest allowed gap [m] between the small sphere and a cell face",
     )
-    g = p.add_argument_group("mesh and output")
-    g.add_argument(
-        "--resolution",
-        choices=tuple(RESOLUTIONS),
-        default="production",
-        help="named mesh resolution (dragnet.unitcells.RESOLUTIONS)",
-    )
-    g.add_argument("--out", type=Path, metavar="FILE.xdmf", help="write mesh and tags to XDMF")
-    g.add_argument("--msh", type=Path, metavar="FILE.msh", help="write the gmsh mesh")
-    g.add_argument("--json", action="store_true", help="print one JSON object on stdout only")
-    return p
 
 
 def cell_from_args(args: argparse.Namespace):

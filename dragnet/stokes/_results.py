@@ -27,6 +27,9 @@ class StokesParams:
         Dynamic viscosity [Pa·s].
     dp : float
         Pressure drop across the cell [Pa] (mean gradient ``dp / L`` in periodic mode).
+    p_out : float
+        Outlet pressure [Pa] (cell mode; the inlet is at ``p_out + dp``). Forces do not
+        depend on it.
     solver : {"auto", "iterative", "direct"}
         ``iterative``: MINRES with a block-diagonal preconditioner (algebraic multigrid on the
         viscous block, pressure mass matrix); ``direct``: MUMPS LU; ``auto``: direct below
@@ -42,6 +45,7 @@ class StokesParams:
     mode: str = "cell"
     mu: float = 1.0e-3
     dp: float = 1.0
+    p_out: float = 0.0
     solver: str = "auto"
     rtol: float = 1.0e-10
     max_it: int = 2000
@@ -56,8 +60,9 @@ class StokesParams:
             v = getattr(self, name)
             if not (np.isfinite(v) and v > 0):
                 raise ValueError(f"{name}={v!r} must be a finite number > 0")
-        if not np.isfinite(self.dp):
-            raise ValueError(f"dp={self.dp!r} must be finite")
+        for name in ("dp", "p_out"):
+            if not np.isfinite(getattr(self, name)):
+                raise ValueError(f"{name}={getattr(self, name)!r} must be finite")
         if self.max_it < 1:
             raise ValueError(f"max_it={self.max_it!r} must be >= 1")
 
@@ -75,7 +80,8 @@ class SphereForce:
     F_surface : tuple of float
         Force [N] by the raw surface integral of σ·n, incl. the cut correction (diagnostic).
     cut_correction : float
-        y-force [N] added for the sections cut by the inlet/outlet planes (SPEC §2).
+        y-force [N] of the face pressure on the sections cut by the inlet/outlet planes
+        (SPEC §2; see :mod:`dragnet.stokes._solver`).
     fraction : float
         Fraction of the sphere inside the cell.
     """

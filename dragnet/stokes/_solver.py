@@ -19,9 +19,11 @@ Boundary conditions (SPEC §2):
 Forces: the variational (residual) form (see :mod:`._conventions`) and the raw surface
 integral, each with the cut-sphere correction: a section of a sphere cut by the inlet or
 outlet plane is interior to the physical sphere in the infinite array, where the opposite
-piece sits at a pressure lower by ΔP; each piece gets ``ΔP/2 × (its cut area)`` along +y
-(the mean-pressure convention, independent of the pressure datum), so that the forces of all
-spheres add up to ΔP·L².
+piece sits at a pressure lower by ΔP (for SC, a contact neck through the face joins a sphere
+to its neighbour's image the same way). Each piece gets ``ΔP/2 × (its section area)`` along
++y (mean-pressure convention: independent of the pressure datum, the two sides of a section
+add up to ΔP·A), so that the forces of all spheres add up to ΔP·L². Forces on open pieces
+(half and eighth spheres) still depend on the pressure datum; physical spheres do not.
 """
 
 from __future__ import annotations
@@ -112,8 +114,8 @@ def solve_mesh(cm: CellMesh, params: StokesParams | None = None, t_mesh: float =
         L_u = ufl.inner(f, v) * dx
         a_pp = zero_q * p * q * dx  # gives the pressure slave rows a diagonal
     else:
-        p_in = fem.Constant(msh, PETSc.ScalarType(dp))
-        p_out = fem.Constant(msh, PETSc.ScalarType(0.0))
+        p_in = fem.Constant(msh, PETSc.ScalarType(dp + params.p_out))
+        p_out = fem.Constant(msh, PETSc.ScalarType(params.p_out))
         L_u = -p_in * ufl.dot(v, n) * ds(tags.faces["inlet"]) - p_out * ufl.dot(v, n) * ds(
             tags.faces["outlet"]
         )
@@ -195,6 +197,12 @@ def solve_mesh(cm: CellMesh, params: StokesParams | None = None, t_mesh: float =
         for nm in names:
             corr[nm] = dp / L * vols[nm] * scale
     else:
+        # Sections on the inlet/outlet planes join a piece to its continuation across the
+        # face, where the pressure is lower (higher) by ΔP: the same sphere (BCC/FCC spheres
+        # cut through their centre) or, for a neck through a face (SC), the neighbour it is
+        # fused to. Each piece gets ΔP/2 × its section area along +y (mean-pressure
+        # convention: datum-free, the two sides of one section add up to ΔP·A, and all forces
+        # add up to ΔP·L²).
         for face in ("inlet", "outlet"):
             cut = cell.cut_areas(face)
             if not cut:

@@ -424,7 +424,7 @@ class UnitCell:
             return []
         c, L = np.asarray(s.center), self.L
         out = [
-            f"small sphere centre {name}={v!r} m is outside the cell, allowed (0, {L})"
+            f"small sphere centre {name}={float(v)!r} m is outside the cell, allowed (0, {L})"
             for name, v in zip("xyz", c, strict=True)
             if not (0 < v < L)
         ]

@@ -1,0 +1,123 @@
+"""Physics checks of the Stokes solver (SPEC §2)."""
+
+import json
+import math
+
+import numpy as np
+import pytest
+
+from dragnet.stokes import StokesParams, richardson, solve, solve_mesh
+from dragnet.unitcells import MeshParams, UnitCell, mesh_cell
+
+pytestmark = pytest.mark.fem
+
+L = 0.01
+COARSE = MeshParams(scale=1.6)
+CASES = {
+    "SC": dict(d=1e-3, center=(0.005, 0.005, 0.005)),
+    "BCC": dict(d=1e-3, center=(0.005, 0.001, 0.001)),
+    "FCC": dict(d=5e-4, center=(0.005, 0.005, 0.005)),
+}
+
+
+def hasimoto_K(c):
+    """Hasimoto (1959) / Sangani & Acrivos (1982) dimensionless drag, SC array (SPEC §2)."""
+    chi = c ** (1 / 3)
+    return 1 / (1 - 1.7601 * chi + chi**3 - 1.5593 * chi**6 + 3.9799 * chi**8 - 3.0734 * chi**10)
+
+
+@pytest.fixture(scope="module")
+def coarse_results():
+    out = {}
+    for p, kw in CASES.items():
+        cell = UnitCell.from_params(p, **kw)
+        cm = mesh_cell(cell, COARSE)
+        out[p] = (cm, solve_mesh(cm, StokesParams(solver="direct")))
+    return out
+
+
+def test_hasimoto_sangani_acrivos_cell_mode():
+    c = 0.1
+    a = (c * 3 / (32 * math.pi)) ** (1 / 3) * L  # 8 spheres of radius a in the cell
+    cell = UnitCell.from_params("SC", skeleton_radius=a)
+    res = solve(cell, MeshParams(scale=0.8), StokesParams(solver="direct"))
+    K = (res.params.dp * L**2 / 8) / (6 * math.pi * res.params.mu * a * res.superficial_velocity)
+    assert K == pytest.approx(hasimoto_K(c), rel=0.01)
+    # every sphere carries an eighth of ΔP·L² in the symmetric array
+    for f in res.forces:
+        assert f.F[1] == pytest.approx(res.total_force / 8, rel=2e-3)
+    assert res.permeability == pytest.approx(2 * a**2 / (9 * c * K), rel=1e-12)
+
+
+@pytest.mark.parametrize("packing", list(CASES))
+def test_variational_forces_balance_to_solver_tolerance(coarse_results, packing):
+    _, res = coarse_results[packing]
+    assert res.balance_error_variational < 1e-7  # exact up to solver and quadrature
+    assert res.solver.residual < 1e-10
+    # the surface integral is a diagnostic: a few % on this coarse mesh
+    assert res.balance_error < 0.05
+
+
+@pytest.mark.parametrize("packing", ["SC", "BCC"])
+def test_forces_linear_in_pressure_drop(coarse_results, packing):
+    cm, ref = coarse_results[packing]
+    res = solve_mesh(cm, StokesParams(solver="direct", dp=3.0))
+    for f0, f1 in zip(ref.forces, res.forces, strict=True):
+        np.testing.assert_allclose(f1.F, 3 * np.array(f0.F), rtol=1e-8, atol=1e-14)
+    assert res.flux == pytest.approx(3 * ref.flux, rel=1e-9)
+
+
+@pytest.mark.parametrize("packing", ["SC", "BCC", "FCC"])
+def test_uniform_pressure_gives_almost_zero_force(coarse_results, packing):
+    cm, ref = coarse_results[packing]
+    p0 = 5.0
+    res = solve_mesh(cm, StokesParams(solver="direct", dp=0.0, p_out=p0))
+    # Exactly zero in the continuum. On curved cells −∫p div v is not exactly −∮p v·n under
+    # quadrature, so a uniform pressure drives a spurious flow. Measured on these coarse
+    # meshes: small-sphere force per Pa of datum 0.4 % (SC/BCC) and 5 % (FCC) of its drag per
+    # Pa of drop. Solves keep the datum at the outlet (p_out = 0); raising the quadrature
+    # degree of the divergence terms is the known fix (open in the Stokes issue).
+    small, small_ref = np.array(res.force("small").F), np.array(ref.force("small").F)
+    bound = 0.06 if packing == "FCC" else 0.01
+    assert np.abs(small).max() / p0 < bound * abs(small_ref[1])
+    assert abs(res.flux) / p0 < bound * abs(ref.flux)
+    assert abs(sum(f.F[1] for f in res.forces)) / p0 < 1e-6 * ref.total_force
+
+
+def test_small_sphere_on_mirror_planes_has_no_transverse_force(coarse_results):
+    # SC small sphere at the cell centre: on the mirror planes x = L/2 and z = L/2
+    _, res = coarse_results["SC"]
+    F = np.array(res.force("small").F)
+    assert abs(F[0]) < 1e-2 * F[1] and abs(F[2]) < 1e-2 * F[1]
+
+
+def test_small_sphere_drag_between_cgm_bounds_sc_centre(coarse_results):
+    # study (Fig. 5.6): at d/D = 0.2 the FEM drag lies near CGM-S, well above CGM-V
+    _, res = coarse_results["SC"]
+    f = UnitCell.from_params("SC", **CASES["SC"]).features()
+    assert f["cgm_v"] < res.small_drag_normalized < 1.5 * f["cgm_s"]
+
+
+def test_richardson_recovers_known_order():
+    f = [1 + 0.3 * h**2 for h in (1.0, 1 / 1.3, 1 / 1.69)]
+    p, finf, assumed = richardson(*f, 1.3)
+    assert p == pytest.approx(2, rel=1e-9) and finf == pytest.approx(1, rel=1e-12)
+    assert not assumed
+
+
+@pytest.mark.mpi
+def test_serial_and_two_ranks_agree(mpirun):
+    # the CLI prints the JSON on rank 0 only; same gmsh mesh (built on rank 0), same direct solve
+    args = ["-m", "dragnet", "solve", "--packing", "SC", "--d", "0.001", "--pos", "0.005",
+            "0.005", "0.005", "--resolution", "coarse", "--solver", "direct", "--json"]
+    out = mpirun(2, args)
+    assert out.returncode == 0, out.stderr[-3000:]
+    rec = json.loads(out.stdout)
+    assert rec["n_ranks"] == 2
+    serial = solve(UnitCell.from_params("SC", **CASES["SC"]), "coarse",
+                   StokesParams(solver="direct"))
+    assert rec["n_dofs"] == serial.n_dofs
+    for f, g in zip(rec["forces"], serial.forces, strict=True):
+        assert f["name"] == g.name
+        np.testing.assert_allclose(f["F"], g.F, rtol=1e-6, atol=1e-6 * abs(g.F[1]))
+    assert rec["flux"] == pytest.approx(serial.flux, rel=1e-6)
