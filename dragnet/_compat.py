@@ -32,6 +32,7 @@ __all__ = [
     "trapezoid",
     "jacrev_vmap",
     "mpc_backsubstitution",
+    "eval_points",
     "form_kwargs",
 ]
 
@@ -136,6 +137,28 @@ def geometry_dofmap(mesh) -> np.ndarray:
         return dm
     n = dm.num_nodes
     return dm.array.reshape(n, -1)
+
+
+def eval_points(u, points: np.ndarray) -> np.ndarray:
+    """Values of Function ``u`` at ``points`` (N, 3) owned by this rank; NaN where not found."""
+    from dolfinx import geometry
+
+    msh = u.function_space.mesh
+    pts = np.ascontiguousarray(points, dtype=np.float64)
+    if hasattr(geometry, "bb_tree"):  # dolfinx >= 0.7
+        tree = geometry.bb_tree(msh, msh.topology.dim)
+        cand = geometry.compute_collisions_points(tree, pts)
+    else:
+        tree = geometry.BoundingBoxTree(msh, msh.topology.dim)
+        cand = geometry.compute_collisions(tree, pts)
+    cells = geometry.compute_colliding_cells(msh, cand, pts)
+    vs = u.function_space.dofmap.index_map_bs
+    out = np.full((len(pts), vs), np.nan)
+    for i in range(len(pts)):
+        c = cells.links(i)
+        if len(c):
+            out[i] = u.eval(pts[i], c[:1])
+    return out
 
 
 def mpc_backsubstitution(mpc, u) -> None:

@@ -142,5 +142,6 @@ def test_write_xdmf_and_msh(meshes, tmp_path):
     import ufl
 
     vol = _integrate(mesh, ufl.dx(domain=mesh))
-    assert vol == pytest.approx(cm.stats.fluid_volume, rel=1e-9)
+    assert vol == pytest.approx(_integrate(cm.mesh, ufl.dx(domain=cm.mesh)), rel=1e-9)
     assert math.isfinite(vol)
+

@@ -68,19 +68,17 @@ def test_forces_linear_in_pressure_drop(coarse_results, packing):
 
 
 @pytest.mark.parametrize("packing", ["SC", "BCC", "FCC"])
-def test_uniform_pressure_gives_almost_zero_force(coarse_results, packing):
+def test_uniform_pressure_gives_zero_force(coarse_results, packing):
     cm, ref = coarse_results[packing]
     p0 = 5.0
     res = solve_mesh(cm, StokesParams(solver="direct", dp=0.0, p_out=p0))
-    # Exactly zero in the continuum. On curved cells −∫p div v is not exactly −∮p v·n under
-    # quadrature, so a uniform pressure drives a spurious flow. Measured on these coarse
-    # meshes: small-sphere force per Pa of datum 0.4 % (SC/BCC) and 5 % (FCC) of its drag per
-    # Pa of drop. Solves keep the datum at the outlet (p_out = 0); raising the quadrature
-    # degree of the divergence terms is the known fix (open in the Stokes issue).
-    small, small_ref = np.array(res.force("small").F), np.array(ref.force("small").F)
-    bound = 0.06 if packing == "FCC" else 0.01
-    assert np.abs(small).max() / p0 < bound * abs(small_ref[1])
-    assert abs(res.flux) / p0 < bound * abs(ref.flux)
+    # exact in the discrete problem too (no inverted curved cell, exact quadrature of the
+    # divergence terms): an inverted cell once made this flow a few % of a 1 Pa drop's
+    small = np.array(res.force("small").F)
+    assert np.abs(small).max() / p0 < 1e-9 * abs(ref.small_drag)
+    assert abs(res.flux) / p0 < 1e-9 * abs(ref.flux)
+    # the packing as a whole: p0 × (inlet − outlet fluid area), which differ by the
+    # discretisation of the holes cut by the spheres (~1e-8 L²)
     assert abs(sum(f.F[1] for f in res.forces)) / p0 < 1e-6 * ref.total_force
 
 
@@ -121,3 +119,44 @@ def test_serial_and_two_ranks_agree(mpirun):
         assert f["name"] == g.name
         np.testing.assert_allclose(f["F"], g.F, rtol=1e-6, atol=1e-6 * abs(g.F[1]))
     assert rec["flux"] == pytest.approx(serial.flux, rel=1e-6)
+
+
+def _sc_array(c):
+    a = (c * 3 / (32 * math.pi)) ** (1 / 3) * L
+    return a, UnitCell.from_params("SC", skeleton_radius=a)
+
+
+def test_hasimoto_sangani_acrivos_periodic_mode_and_periodicity():
+    from dragnet._compat import eval_points
+
+    c = 0.1
+    a, cell = _sc_array(c)
+    cm = mesh_cell(cell, MeshParams(scale=0.8), periodic=True)
+    res = solve_mesh(cm, StokesParams(mode="periodic", solver="iterative"), keep_fields=True)
+    K = (res.params.dp * L**2 / 8) / (6 * math.pi * res.params.mu * a * res.superficial_velocity)
+    assert K == pytest.approx(hasimoto_K(c), rel=0.01)
+    assert res.balance_error_variational < 1e-9
+    # periodic to 1e-10: u on the upper faces equals u on the lower faces
+    u, p = res.fields
+    rng = np.random.default_rng(0)
+    for axis in range(3):
+        pts = rng.uniform(0, L, size=(40, 3))
+        pts[:, axis] = L
+        lo = pts.copy()
+        lo[:, axis] = 0.0
+        hi_v, lo_v = eval_points(u, pts), eval_points(u, lo)
+        ok = np.isfinite(hi_v[:, 0]) & np.isfinite(lo_v[:, 0])  # outside the spheres
+        assert ok.sum() > 10
+        scale = np.abs(hi_v[ok]).max()
+        assert np.abs(hi_v[ok] - lo_v[ok]).max() < 1e-10 * scale
+        assert np.abs(eval_points(p, pts)[ok] - eval_points(p, lo)[ok]).max() < 1e-10 * (
+            res.params.dp
+        )
+
+
+def test_cell_and_periodic_modes_agree_for_the_skeleton():
+    # the mirror-plane cell is an exact model of the infinite array (SPEC §2)
+    _, cell = _sc_array(0.2)
+    rc = solve(cell, "coarse", StokesParams(solver="direct"))
+    rp = solve(cell, "coarse", StokesParams(mode="periodic", solver="iterative"))
+    assert rp.permeability == pytest.approx(rc.permeability, rel=0.01)

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 
 import numpy as np
 
@@ -170,6 +170,10 @@ class StokesResult:
         Versions of dolfinx, PETSc, gmsh, ... (provenance).
     n_ranks : int
         MPI ranks.
+    L : float
+        Cell side [m].
+    fields : tuple or None
+        ``(u, p)`` dolfinx Functions when solved with ``keep_fields=True``.
     """
 
     packing: str
@@ -190,6 +194,7 @@ class StokesResult:
     versions: dict = field(repr=False)
     n_ranks: int = 1
     L: float = 0.01
+    fields: tuple | None = field(default=None, repr=False, compare=False)
 
     def force(self, name: str) -> SphereForce:
         """The force on sphere ``name``."""
@@ -215,7 +220,8 @@ class StokesResult:
 
     def to_dict(self) -> dict:
         """Plain-JSON representation."""
-        d = asdict(self)
+        d = asdict(replace(self, fields=None))
+        d.pop("fields")
         d["small_drag"] = self.small_drag if any(f.name == "small" for f in self.forces) else None
         d["small_drag_normalized"] = (
             self.small_drag_normalized if d["small_drag"] is not None else None

@@ -75,8 +75,13 @@ def solve(
     return solve_mesh(cm, params, t_mesh=t_mesh)
 
 
-def solve_mesh(cm: CellMesh, params: StokesParams | None = None, t_mesh: float = 0.0):
-    """Solve on an existing :class:`~dragnet.unitcells.CellMesh`."""
+def solve_mesh(
+    cm: CellMesh, params: StokesParams | None = None, t_mesh: float = 0.0, keep_fields=False
+) -> StokesResult:
+    """Solve on an existing :class:`~dragnet.unitcells.CellMesh`.
+
+    ``keep_fields=True`` keeps the velocity and pressure Functions in ``result.fields``.
+    """
     import ufl
     from dolfinx import fem
     from mpi4py import MPI
@@ -107,8 +112,13 @@ def solve_mesh(cm: CellMesh, params: StokesParams | None = None, t_mesh: float =
 
     zero_q = fem.Constant(msh, PETSc.ScalarType(0.0))
     a_uu = 2 * mu * ufl.inner(eps(u), eps(v)) * dx
-    a_up = -p * ufl.div(v) * dx
-    a_pu = -q * ufl.div(u) * dx
+    # On a degree-2 geometry p·div(v)·det J = p·(∇̂v : cof J) is a polynomial of degree 4:
+    # integrate it exactly, so that a uniform pressure is in exact discrete equilibrium
+    # (UFL's estimate, 3, left a spurious flow of a few % of a same-size pressure drop).
+    qdeg = 4 if msh.geometry.cmap.degree > 1 else 2
+    dx_div = ufl.dx(domain=msh, metadata={"quadrature_degree": qdeg})
+    a_up = -p * ufl.div(v) * dx_div
+    a_pu = -q * ufl.div(u) * dx_div
     if periodic:
         f = fem.Constant(msh, np.array([0.0, dp / L, 0.0], dtype=PETSc.ScalarType))
         L_u = ufl.inner(f, v) * dx
@@ -116,9 +126,12 @@ def solve_mesh(cm: CellMesh, params: StokesParams | None = None, t_mesh: float =
     else:
         p_in = fem.Constant(msh, PETSc.ScalarType(dp + params.p_out))
         p_out = fem.Constant(msh, PETSc.ScalarType(params.p_out))
-        L_u = -p_in * ufl.dot(v, n) * ds(tags.faces["inlet"]) - p_out * ufl.dot(v, n) * ds(
-            tags.faces["outlet"]
-        )
+        # degree 4: exact for p·(v·n) ds on facets with curved (in-plane) edges, matching the
+        # exact volume term above
+        ds4 = ufl.Measure("ds", domain=msh, subdomain_data=ft, metadata={"quadrature_degree": 4})
+        L_u = -p_in * ufl.dot(v, n) * ds4(tags.faces["inlet"]) - p_out * ufl.dot(
+            v, n
+        ) * ds4(tags.faces["outlet"])
         a_pp = None
     a = [[a_uu, a_up], [a_pu, a_pp]]
     Lf = [L_u, zero_q * q * dx]
@@ -152,7 +165,7 @@ def solve_mesh(cm: CellMesh, params: StokesParams | None = None, t_mesh: float =
     names = list(tags.spheres)
     # residual of the momentum equation, R(v) = a((u_h, p_h), (v, 0)) − ℓ(v)
     R = fem.form(
-        2 * mu * ufl.inner(eps(uh), eps(v)) * dx - ph * ufl.div(v) * dx - L_u
+        2 * mu * ufl.inner(eps(uh), eps(v)) * dx - ph * ufl.div(v) * dx_div - L_u
     )
     from dolfinx.fem.petsc import assemble_vector
 
@@ -248,6 +261,7 @@ def solve_mesh(cm: CellMesh, params: StokesParams | None = None, t_mesh: float =
         versions=versions(),
         n_ranks=comm.size,
         L=L,
+        fields=(uh, ph) if keep_fields else None,
     )
 
 
@@ -255,7 +269,13 @@ def _periodic_constraints(V, Q, ft, tags, L, bcs):
     """dolfinx_mpc constraints: every upper face (x1, outlet, z1) is a slave of the lower one.
 
     One relation wraps all coordinates at L to 0, so masters never are slaves (edges and
-    corners map straight to the lower corner): no constraint chains.
+    corners map straight to the lower corner): no constraint chains. This needs *matching*
+    face meshes (gmsh ``setPeriodic``, see :func:`dragnet.unitcells.build`): on non-matching
+    faces dolfinx_mpc interpolates each slave from the master facet around its image, and
+    (i) near an edge that facet has vertices on the lower edge, which are slaves themselves,
+    a chain dolfinx_mpc does not resolve, and (ii) an interpolated trace does not carry the
+    same flux as its master, so the constant pressure leaves the null space. Either way the
+    Krylov solve stalls and the force balance is lost; hence the check below.
     """
     import dolfinx_mpc
     from dolfinx import mesh as dmesh
@@ -277,7 +297,48 @@ def _periodic_constraints(V, Q, ft, tags, L, bcs):
     mpc_q = dolfinx_mpc.MultiPointConstraint(Q)
     mpc_q.create_periodic_constraint_topological(Q, mt, 1, relation, [])
     mpc_q.finalize()
+    # matching faces: each slave copies one master (weights of the other nodes of the master
+    # cell are round-off, ~1e-12); anything else means non-matching faces
+    for name, m in (("velocity", mpc), ("pressure", mpc_q)):
+        coeffs, offsets = m.coefficients()
+        n_bad = 0
+        for s in m.slaves[: m.num_local_slaves]:
+            c = np.abs(coeffs[offsets[s] : offsets[s + 1]])
+            n_bad += abs(c.max() - 1.0) > 1e-8 or c.sum() - c.max() > 1e-8
+        n_bad = V.mesh.comm.allreduce(int(n_bad))
+        if n_bad:
+            raise RuntimeError(
+                f"{n_bad} periodic {name} slave dofs are not copies of one master dof: the "
+                "face meshes do not match (build the mesh with periodic=True)"
+            )
     return mpc, mpc_q
+
+
+def _mpc_matrix_nest(a, mpcs, bcs):
+    """Assemble a nest matrix with dolfinx_mpc, tolerating entries outside its sparsity pattern.
+
+    dolfinx_mpc < 0.10.1 (fixed upstream by jorgensd/dolfinx_mpc#216) builds an incomplete
+    sparsity pattern for a rectangular block whose row *and* column spaces both carry a
+    constraint (here the velocity-pressure blocks, periodic velocity and periodic pressure).
+    Its assembler ignores PETSc's error codes, so every element insertion that meets a missing
+    entry is silently cut short: the coupling blocks come out wrong (``A01 != A10^T`` by 10-20 %),
+    the constant pressure is no longer a null vector, MINRES cannot converge and GMRES finds a
+    wrong solution. Letting PETSc allocate the missing entries gives the exact ``K^T A K``.
+    """
+    from petsc4py import PETSc
+
+    import dolfinx_mpc
+
+    A = dolfinx_mpc.create_matrix_nest(a, mpcs)
+    for i, row in enumerate(a):
+        for j, form in enumerate(row):
+            if form is not None:
+                A.getNestSubMatrix(i, j).setOption(
+                    PETSc.Mat.Option.NEW_NONZERO_ALLOCATION_ERR, False
+                )
+    dolfinx_mpc.assemble_matrix_nest(A, a, mpcs, bcs)
+    A.assemble()
+    return A
 
 
 def _ksp_minres(comm, A, P, params, nullspace=None):
@@ -346,12 +407,8 @@ def _solve_linear(a_form, L_form, a_ufl, bcs, V, Q, mu, dx, kind, params, mpcs):
         import dolfinx_mpc
 
         mpc, mpc_q = mpcs
-        A = dolfinx_mpc.create_matrix_nest(a_form, [mpc, mpc_q])
-        dolfinx_mpc.assemble_matrix_nest(A, a_form, [mpc, mpc_q], bcs)
-        A.assemble()
-        P = dolfinx_mpc.create_matrix_nest(a_p, [mpc, mpc_q])
-        dolfinx_mpc.assemble_matrix_nest(P, a_p, [mpc, mpc_q], bcs)
-        P.assemble()
+        A = _mpc_matrix_nest(a_form, [mpc, mpc_q], bcs)
+        P = _mpc_matrix_nest(a_p, [mpc, mpc_q], bcs)
         b = dolfinx_mpc.create_vector_nest(L_form, [mpc, mpc_q])
         dolfinx_mpc.assemble_vector_nest(b, L_form, [mpc, mpc_q])
         bcs1 = fem.bcs_by_block(fem.extract_function_spaces(a_form, 1), bcs)

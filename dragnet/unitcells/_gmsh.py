@@ -207,7 +207,14 @@ def build(model, cell: UnitCell, periodic: bool = False) -> CellTags:
                 overlap = _NECK_OVERLAP * n.radius  # starts just past the contact plane
                 length = 3 * n.height + overlap  # reaches well inside the owner
                 start = n.point - n.axis * overlap
-                cyl.append((3, occ.addCylinder(*start, *(n.axis * length), n.radius)))
+                vec = n.axis * length
+                if periodic and vec[np.flatnonzero(np.abs(vec) > 1e-12 * L)[0]] < 0:
+                    # the same solid with its axis pointing "up": OCC then puts the seam of
+                    # every neck cylinder at the same angle, so the neck circles on opposite
+                    # faces are translates of each other (vertices included), as setPeriodic
+                    # needs (SC necks through the faces)
+                    start, vec = start + vec, -vec
+                cyl.append((3, occ.addCylinder(*start, *vec, n.radius)))
             body, _ = occ.fuse(body, cyl)
         tools.extend(body)
     if cell.small is not None:
@@ -397,8 +404,70 @@ def generate_mesh(model, cell: UnitCell, mp: MeshParams | None = None) -> MeshSt
         model.mesh.generate(3)
     if mp.order == 2:
         model.mesh.setOrder(2)
+        bad = _count_inverted(model)
+        if bad:
+            # curving straight tetrahedra onto the spheres inverts a few thin ones near the
+            # neck rims; an inverted cell breaks the discrete divergence theorem (a uniform
+            # pressure then drives a spurious flow). gmsh's elastic analogy untangles them.
+            log.info("%d inverted curved cells: running HighOrderElastic", bad)
+            model.mesh.optimize("HighOrderElastic")
+            bad = _count_inverted(model)
+            if bad:
+                try:  # the Jacobian-based optimiser; raises when it misses its target
+                    gmsh.option.setNumber("Mesh.HighOrderThresholdMin", 0.01)
+                    model.mesh.optimize("HighOrder")
+                except Exception as err:  # noqa: BLE001 - gmsh raises bare Exception
+                    log.info("HighOrder optimisation: %s", err)
+                bad = _count_inverted(model)
+            if bad:
+                # last resort: straighten the edges of the cells still inverted (a local,
+                # O(h²) geometry error on a handful of boundary edges)
+                _straighten_inverted(model)
+                bad = _count_inverted(model)
+            if bad:
+                raise RuntimeError(f"{bad} curved cells remain inverted after optimisation")
     wall = time.perf_counter() - t0
     return _mesh_stats(model, cell, mp.order, wall)
+
+
+def _count_inverted(model) -> int:
+    """Number of order-2 tetrahedra whose Jacobian determinant is ≤ 0 at a Gauss point."""
+    etypes, etags, _ = model.mesh.getElements(3)
+    n = 0
+    for et, tags in zip(etypes, etags, strict=True):
+        if et != 11:
+            continue
+        # a dense rule (Gauss8: 236 points) and the vertices: det J is a degree-3 polynomial
+        pts, _ = model.mesh.getIntegrationPoints(et, "Gauss8")
+        pts = np.concatenate([np.asarray(pts), [0, 0, 0, 1, 0, 0, 0, 1, 0, 0, 0, 1]])
+        _, dets, _ = model.mesh.getJacobians(et, pts)
+        n += int(np.sum(np.asarray(dets).reshape(len(tags), -1).min(axis=1) <= 0))
+    return n
+
+
+_TET10_EDGES = ((0, 1), (1, 2), (2, 0), (3, 0), (3, 2), (3, 1))  # gmsh order of nodes 4..9
+
+
+def _straighten_inverted(model) -> int:
+    """Move the edge nodes of inverted order-2 tetrahedra to the edge midpoints."""
+    etypes, etags, enodes = model.mesh.getElements(3)
+    n = 0
+    for et, tags, nodes in zip(etypes, etags, enodes, strict=True):
+        if et != 11:
+            continue
+        pts, _ = model.mesh.getIntegrationPoints(et, "Gauss8")
+        pts = np.concatenate([np.asarray(pts), [0, 0, 0, 1, 0, 0, 0, 1, 0, 0, 0, 1]])
+        _, dets, _ = model.mesh.getJacobians(et, pts)
+        bad = np.flatnonzero(np.asarray(dets).reshape(len(tags), -1).min(axis=1) <= 0)
+        conn = np.asarray(nodes).reshape(len(tags), 10)
+        for e in bad:
+            for k, (a, b) in enumerate(_TET10_EDGES):
+                xa = model.mesh.getNode(int(conn[e, a]))[0]
+                xb = model.mesh.getNode(int(conn[e, b]))[0]
+                model.mesh.setNode(int(conn[e, 4 + k]), list(0.5 * (xa + xb)), [])
+            n += 1
+    log.info("straightened %d inverted curved cells", n)
+    return n
 
 
 def _mesh_stats(model, cell, order, wall) -> MeshStats:

@@ -96,10 +96,9 @@ def mesh_cell(
         err = None
         if comm.rank == 0:
             try:
-                tags = build(gmsh.model, cell, periodic=False)
-                # periodic=True only records the intent: dolfinx_mpc's periodic constraint
-                # handles non-matching face meshes, and gmsh's setPeriodic fails on the
-                # differently parametrised neck circles of opposite faces.
+                # periodic: identical meshes on opposite faces (gmsh setPeriodic); the
+                # dolfinx_mpc constraints need them (see stokes._solver._periodic_constraints)
+                tags = build(gmsh.model, cell, periodic=periodic)
                 stats = generate_mesh(gmsh.model, cell, mp)
                 if msh_path is not None:
                     write_msh(gmsh, msh_path)
