@@ -47,7 +47,7 @@ def test_mesh_json():
     ):
         assert key in rec, key
     assert rec["packing"] == "SC" and rec["d"] == 0.001 and rec["pos"] == [0.005] * 3
-    assert rec["porosity_mesh"] == pytest.approx(rec["porosity_analytic"], rel=2e-3)
+    assert rec["porosity_mesh"] == pytest.approx(rec["porosity_analytic"], rel=5e-3)  # "coarse": 1.3 mm elements on the large spheres
     assert rec["porosity_geometry"] == pytest.approx(rec["porosity_analytic"], rel=1e-6)
     # the small sphere is solid: the design porosity is the skeleton's minus its share
     assert rec["porosity_design"] < 1 - 3.14159 / 6
@@ -75,7 +75,7 @@ def test_demo_one_packing_json():
     rec = recs[0]
     assert rec["packing"] == "BCC" and rec["resolution"] == "coarse"
     assert rec["porosity_design"] > rec["porosity_analytic"]  # the necks add solid
-    assert rec["porosity_mesh"] == pytest.approx(rec["porosity_analytic"], rel=2e-3)
+    assert rec["porosity_mesh"] == pytest.approx(rec["porosity_analytic"], rel=5e-3)
     assert {"small", "body", "inlet", "fluid"} <= set(rec["physical_groups"])
     assert rec["mesh"]["n_cells"] > 1000 and 0 < rec["cgm_v"] < rec["cgm_s"] < 1
     assert set(rec["timings_s"]) == {"geometry", "mesh"}

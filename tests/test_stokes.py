@@ -112,6 +112,15 @@ def test_serial_and_two_ranks_agree(mpirun):
     assert out.returncode == 0, out.stderr[-3000:]
     rec = json.loads(out.stdout)
     assert rec["n_ranks"] == 2
+    # the CLI contract of `dragnet solve --json`
+    for key in ("forces", "small_drag", "small_drag_normalized", "cgm_v", "cgm_s", "flux",
+                "permeability", "porosity", "balance_error", "n_cells", "n_dofs",
+                "iterations", "wall_time_s"):
+        assert key in rec, key
+    assert rec["small_drag_normalized"] == pytest.approx(rec["small_drag"] / 1e-4, rel=1e-12)
+    small = next(f for f in rec["forces"] if f["name"] == "small")
+    assert rec["small_drag"] == small["F"][1]
+    assert rec["permeability"] == pytest.approx(1e-3 * rec["flux"] / L**2 * L / 1.0, rel=1e-12)
     serial = solve(UnitCell.from_params("SC", **CASES["SC"]), "coarse",
                    StokesParams(solver="direct"))
     assert rec["n_dofs"] == serial.n_dofs
@@ -157,6 +166,6 @@ def test_hasimoto_sangani_acrivos_periodic_mode_and_periodicity():
 def test_cell_and_periodic_modes_agree_for_the_skeleton():
     # the mirror-plane cell is an exact model of the infinite array (SPEC §2)
     _, cell = _sc_array(0.2)
-    rc = solve(cell, "coarse", StokesParams(solver="direct"))
-    rp = solve(cell, "coarse", StokesParams(mode="periodic", solver="iterative"))
+    rc = solve(cell, COARSE, StokesParams(solver="direct"))
+    rp = solve(cell, COARSE, StokesParams(mode="periodic", solver="iterative"))
     assert rp.permeability == pytest.approx(rc.permeability, rel=0.01)

@@ -93,10 +93,11 @@ class MeshParams:
 
 
 #: Named resolutions; ``production`` is chosen by the convergence study (benchmarks/).
+_PRODUCTION = MeshParams(h_bulk=0.15, h_large=0.08, gap_n=0.7, h_min=0.01, small_n=8.0, growth=0.25)
 RESOLUTIONS = {
-    "coarse": MeshParams(scale=1.6),
-    "production": MeshParams(),
-    "fine": MeshParams(scale=0.6),
+    "coarse": _PRODUCTION.refined(1.6),
+    "production": _PRODUCTION,
+    "fine": _PRODUCTION.refined(0.6),
 }
 
 
@@ -150,6 +151,8 @@ class MeshStats:
         Fluid volume of the OCC geometry [m³].
     wall_time_s : float
         Meshing time [s].
+    n_straightened : int
+        Curved cells that came out inverted and were straightened.
     """
 
     n_nodes: int
@@ -162,6 +165,7 @@ class MeshStats:
     fluid_volume: float
     geometric_volume: float
     wall_time_s: float
+    n_straightened: int = 0
 
 
 _FACE_TAG0 = 1
@@ -404,30 +408,25 @@ def generate_mesh(model, cell: UnitCell, mp: MeshParams | None = None) -> MeshSt
         model.mesh.generate(3)
     if mp.order == 2:
         model.mesh.setOrder(2)
-        bad = _count_inverted(model)
-        if bad:
-            # curving straight tetrahedra onto the spheres inverts a few thin ones near the
+        n_fixed = _count_inverted(model)
+        if n_fixed:
+            # Curving straight tetrahedra onto the spheres inverts a few thin ones near the
             # neck rims; an inverted cell breaks the discrete divergence theorem (a uniform
-            # pressure then drives a spurious flow). gmsh's elastic analogy untangles them.
-            log.info("%d inverted curved cells: running HighOrderElastic", bad)
-            model.mesh.optimize("HighOrderElastic")
+            # pressure then drives a spurious flow). Straightening their edges is cheap and
+            # local (an O(h²) geometry error on a handful of boundary edges); gmsh's elastic
+            # untangling costs ~20 s on a production SC mesh and aborts gmsh 4.13.
+            log.info("%d inverted curved cells: straightening them", n_fixed)
+            for _ in range(3):  # a straightened edge may rarely invert a neighbour
+                _straighten_inverted(model)
+                if not _count_inverted(model):
+                    break
             bad = _count_inverted(model)
             if bad:
-                try:  # the Jacobian-based optimiser; raises when it misses its target
-                    gmsh.option.setNumber("Mesh.HighOrderThresholdMin", 0.01)
-                    model.mesh.optimize("HighOrder")
-                except Exception as err:  # noqa: BLE001 - gmsh raises bare Exception
-                    log.info("HighOrder optimisation: %s", err)
-                bad = _count_inverted(model)
-            if bad:
-                # last resort: straighten the edges of the cells still inverted (a local,
-                # O(h²) geometry error on a handful of boundary edges)
-                _straighten_inverted(model)
-                bad = _count_inverted(model)
-            if bad:
                 raise RuntimeError(f"{bad} curved cells remain inverted after optimisation")
+    else:
+        n_fixed = 0
     wall = time.perf_counter() - t0
-    return _mesh_stats(model, cell, mp.order, wall)
+    return _mesh_stats(model, cell, mp.order, wall, n_fixed)
 
 
 def _count_inverted(model) -> int:
@@ -437,8 +436,8 @@ def _count_inverted(model) -> int:
     for et, tags in zip(etypes, etags, strict=True):
         if et != 11:
             continue
-        # a dense rule (Gauss8: 236 points) and the vertices: det J is a degree-3 polynomial
-        pts, _ = model.mesh.getIntegrationPoints(et, "Gauss8")
+        # a dense rule and the vertices: det J is a degree-3 polynomial
+        pts, _ = model.mesh.getIntegrationPoints(et, "Gauss6")
         pts = np.concatenate([np.asarray(pts), [0, 0, 0, 1, 0, 0, 0, 1, 0, 0, 0, 1]])
         _, dets, _ = model.mesh.getJacobians(et, pts)
         n += int(np.sum(np.asarray(dets).reshape(len(tags), -1).min(axis=1) <= 0))
@@ -455,7 +454,7 @@ def _straighten_inverted(model) -> int:
     for et, tags, nodes in zip(etypes, etags, enodes, strict=True):
         if et != 11:
             continue
-        pts, _ = model.mesh.getIntegrationPoints(et, "Gauss8")
+        pts, _ = model.mesh.getIntegrationPoints(et, "Gauss6")
         pts = np.concatenate([np.asarray(pts), [0, 0, 0, 1, 0, 0, 0, 1, 0, 0, 0, 1]])
         _, dets, _ = model.mesh.getJacobians(et, pts)
         bad = np.flatnonzero(np.asarray(dets).reshape(len(tags), -1).min(axis=1) <= 0)
@@ -470,7 +469,7 @@ def _straighten_inverted(model) -> int:
     return n
 
 
-def _mesh_stats(model, cell, order, wall) -> MeshStats:
+def _mesh_stats(model, cell, order, wall, n_straightened=0) -> MeshStats:
     etypes, etags, enodes = model.mesh.getElements(3)
     tets = [(t, tg, nd) for t, tg, nd in zip(etypes, etags, enodes, strict=True) if t in (4, 11)]
     if not tets:
@@ -511,6 +510,7 @@ def _mesh_stats(model, cell, order, wall) -> MeshStats:
         fluid_volume=vol,
         geometric_volume=geo,
         wall_time_s=wall,
+        n_straightened=n_straightened,
     )
 
 

@@ -1,0 +1,100 @@
+"""Mesh-convergence study on representative Table 5.1 cases: picks the production resolution.
+
+For each case, solves on levels scale = coarsest / ratio**k of a base MeshParams and reports
+the observed order, the Richardson-extrapolated small-sphere drag and the estimated error of
+each level (dragnet.stokes.convergence_study). Writes JSON + a Markdown table.
+
+    .venv/bin/python benchmarks/convergence_study.py --out benchmarks/results/convergence
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import os
+import statistics
+import sys
+import time
+from pathlib import Path
+
+from dragnet.stokes import StokesParams, convergence_study
+from dragnet.unitcells import RESOLUTIONS, UnitCell
+
+# all three packings, smallest and largest diameters, constrictions and open pores
+CASES = [
+    ("SC-open-dmin", "SC", 1e-4, (0.005, 0.005, 0.005)),
+    ("SC-constriction-dmin", "SC", 1e-4, (0.005, 0.0075, 0.005)),
+    ("SC-near-sphere-dmin", "SC", 1e-4, (0.0075, 0.005, 0.005)),
+    ("SC-open-dmax", "SC", 3.6e-3, (0.005, 0.005, 0.005)),
+    ("SC-mid", "SC", 1.0e-3, (0.0055, 0.006, 0.0055)),
+    ("BCC-open-dmin", "BCC", 1e-4, (0.005, 0.001, 0.001)),
+    ("BCC-dmax", "BCC", 1.6e-3, (0.005, 0.001, 0.001)),
+    ("BCC-constriction", "BCC", 5e-4, (0.003, 0.005, 0.001)),
+    ("FCC-open-dmin", "FCC", 1e-4, (0.005, 0.005, 0.005)),
+    ("FCC-dmax", "FCC", 1.1e-3, (0.005, 0.005, 0.005)),
+    ("FCC-tetra", "FCC", 4e-4, (0.0025, 0.0025, 0.0025)),
+]
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
+    ap.add_argument("--out", type=Path, default=Path("benchmarks/results/convergence"))
+    ap.add_argument("--cases", nargs="*", help="names of CASES to run (default: all)")
+    ap.add_argument("--levels", type=int, default=3)
+    ap.add_argument("--ratio", type=float, default=1.3)
+    ap.add_argument("--coarsest", type=float, default=1.69)
+    args = ap.parse_args(argv)
+    args.out.mkdir(parents=True, exist_ok=True)
+    base = RESOLUTIONS["production"]
+    rows = []
+    for name, packing, d, pos in CASES:
+        if args.cases and name not in args.cases:
+            continue
+        path = args.out / f"{name}.json"
+        if path.exists():  # resumable
+            rows.append(json.loads(path.read_text()))
+            continue
+        try:
+            cell = UnitCell.from_params(packing, d=d, center=pos, clearance=2e-5)
+        except ValueError as err:
+            print(f"{name}: skipped ({err})", file=sys.stderr)
+            continue
+        t0 = time.perf_counter()
+        st = convergence_study(cell, base, args.levels, args.ratio, args.coarsest,
+                               StokesParams(solver="direct"),
+                               progress=lambda lv: print(f"  {name} scale {lv.scale:.3f}: "
+                                                         f"{lv.n_dofs} dofs drag {lv.drag:.6e}",
+                                                         file=sys.stderr, flush=True))
+        rec = {"name": name, "packing": packing, "d": d, "pos": pos, "order": st.order,
+               "assumed_order": st.assumed_order, "extrapolated": st.extrapolated,
+               "levels": [dataclasses.asdict(lv) for lv in st.levels],
+               "base": dataclasses.asdict(base), "wall_time_s": time.perf_counter() - t0}
+        tmp = path.with_suffix(".tmp")
+        tmp.write_text(json.dumps(rec, indent=1))
+        os.replace(tmp, path)
+        rows.append(rec)
+        print(f"{name}: order {st.order:.2f}, errors "
+              + ", ".join(f"{100 * lv.error_estimate:.2f}%" for lv in st.levels), flush=True)
+    # production = scale 1.0 of the base: its error estimate per case
+    lines = ["| case | d [m] | order | extrapolated drag | est. error per level (scale) | dofs at 1.0 |",
+             "|---|---|---|---|---|---|"]
+    prod_err = []
+    for r in rows:
+        lv = {round(x["scale"], 3): x for x in r["levels"]}
+        errs = ", ".join(f"{100 * x['error_estimate']:.2f}% ({x['scale']:.2f})" for x in r["levels"])
+        p1 = lv.get(1.0)
+        if p1:
+            prod_err.append(p1["error_estimate"])
+        lines.append(f"| {r['name']} | {r['d']:.4g} | {r['order']:.2f}{' (p=2 assumed)' if r['assumed_order'] else ''} "
+                     f"| {r['extrapolated']:.5e} | {errs} | {p1['n_dofs'] if p1 else '-'} |")
+    if prod_err:
+        lines.append("")
+        lines.append(f"production (scale 1.0): median est. error {100 * statistics.median(prod_err):.2f} %, "
+                     f"worst {100 * max(prod_err):.2f} % over {len(prod_err)} cases")
+    (args.out / "summary.md").write_text("\n".join(lines) + "\n")
+    print("\n".join(lines))
+
+
+if __name__ == "__main__":
+    main()
