@@ -54,22 +54,28 @@ def main(argv=None):
     for packing, d, pos in CASES:
         arg = json.dumps([packing, d, pos, args.resolution, args.solver])
         # warm the form cache first so that JIT compilation is not counted
-        out = subprocess.run([sys.executable, "-c", _CHILD, arg], capture_output=True, text=True,
-                             env=env)
+        out = subprocess.run(
+            [sys.executable, "-c", _CHILD, arg], capture_output=True, text=True, env=env
+        )
         if out.returncode:
             print(out.stderr[-2000:], file=sys.stderr)
             continue
         rows.append(json.loads(out.stdout.strip().splitlines()[-1]))
         r = rows[-1]
-        print(f"{packing:4s} d={d:.1e} {r['n_cells']:7d} cells {r['n_dofs']:8d} dofs "
-              f"{r['iterations']:4d} it  mesh {r['mesh_s']:5.1f}  asm {r['assemble_s']:4.1f}  "
-              f"solve {r['solve_s']:5.1f}  forces {r['forces_s']:4.1f}  total {r['total_s']:5.1f} s"
-              f"  peak {r['peak_mb']:6.0f} MB  balance {r['balance_error']:.2e}", flush=True)
+        print(
+            f"{packing:4s} d={d:.1e} {r['n_cells']:7d} cells {r['n_dofs']:8d} dofs "
+            f"{r['iterations']:4d} it  mesh {r['mesh_s']:5.1f}  asm {r['assemble_s']:4.1f}  "
+            f"solve {r['solve_s']:5.1f}  forces {r['forces_s']:4.1f}  total {r['total_s']:5.1f} s"
+            f"  peak {r['peak_mb']:6.0f} MB  balance {r['balance_error']:.2e}",
+            flush=True,
+        )
     if rows:
         tot = [r["total_s"] for r in rows]
-        print(f"median {statistics.median(tot):.1f} s per case, max {max(tot):.1f} s; "
-              f"peak memory max {max(r['peak_mb'] for r in rows):.0f} MB "
-              f"(targets: median <= 10 s, peak <= 2048 MB)")
+        print(
+            f"median {statistics.median(tot):.1f} s per case, max {max(tot):.1f} s; "
+            f"peak memory max {max(r['peak_mb'] for r in rows):.0f} MB "
+            f"(targets: median <= 10 s, peak <= 2048 MB)"
+        )
     if args.json:
         print(json.dumps(rows, indent=1))
 

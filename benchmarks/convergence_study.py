@@ -37,6 +37,17 @@ CASES = [
 ]
 
 
+def _progress(name):
+    def report(lv):
+        print(
+            f"  {name} scale {lv.scale:.3f}: {lv.n_dofs} dofs drag {lv.drag:.6e}",
+            file=sys.stderr,
+            flush=True,
+        )
+
+    return report
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
     ap.add_argument("--out", type=Path, default=Path("benchmarks/results/convergence"))
@@ -61,37 +72,61 @@ def main(argv=None):
             print(f"{name}: skipped ({err})", file=sys.stderr)
             continue
         t0 = time.perf_counter()
-        st = convergence_study(cell, base, args.levels, args.ratio, args.coarsest,
-                               StokesParams(solver="direct"),
-                               progress=lambda lv: print(f"  {name} scale {lv.scale:.3f}: "
-                                                         f"{lv.n_dofs} dofs drag {lv.drag:.6e}",
-                                                         file=sys.stderr, flush=True))
-        rec = {"name": name, "packing": packing, "d": d, "pos": pos, "order": st.order,
-               "assumed_order": st.assumed_order, "extrapolated": st.extrapolated,
-               "levels": [dataclasses.asdict(lv) for lv in st.levels],
-               "base": dataclasses.asdict(base), "wall_time_s": time.perf_counter() - t0}
+        st = convergence_study(
+            cell,
+            base,
+            args.levels,
+            args.ratio,
+            args.coarsest,
+            StokesParams(solver="direct"),
+            progress=_progress(name),
+        )
+        rec = {
+            "name": name,
+            "packing": packing,
+            "d": d,
+            "pos": pos,
+            "order": st.order,
+            "assumed_order": st.assumed_order,
+            "extrapolated": st.extrapolated,
+            "levels": [dataclasses.asdict(lv) for lv in st.levels],
+            "base": dataclasses.asdict(base),
+            "wall_time_s": time.perf_counter() - t0,
+        }
         tmp = path.with_suffix(".tmp")
         tmp.write_text(json.dumps(rec, indent=1))
         os.replace(tmp, path)
         rows.append(rec)
-        print(f"{name}: order {st.order:.2f}, errors "
-              + ", ".join(f"{100 * lv.error_estimate:.2f}%" for lv in st.levels), flush=True)
+        print(
+            f"{name}: order {st.order:.2f}, errors "
+            + ", ".join(f"{100 * lv.error_estimate:.2f}%" for lv in st.levels),
+            flush=True,
+        )
     # production = scale 1.0 of the base: its error estimate per case
-    lines = ["| case | d [m] | order | extrapolated drag | est. error per level (scale) | dofs at 1.0 |",
-             "|---|---|---|---|---|---|"]
+    lines = [
+        "| case | d [m] | order | extrapolated drag | est. error per level (scale) | dofs at 1.0 |",
+        "|---|---|---|---|---|---|",
+    ]
     prod_err = []
     for r in rows:
         lv = {round(x["scale"], 3): x for x in r["levels"]}
-        errs = ", ".join(f"{100 * x['error_estimate']:.2f}% ({x['scale']:.2f})" for x in r["levels"])
+        errs = ", ".join(
+            f"{100 * x['error_estimate']:.2f}% ({x['scale']:.2f})" for x in r["levels"]
+        )
         p1 = lv.get(1.0)
         if p1:
             prod_err.append(p1["error_estimate"])
-        lines.append(f"| {r['name']} | {r['d']:.4g} | {r['order']:.2f}{' (p=2 assumed)' if r['assumed_order'] else ''} "
-                     f"| {r['extrapolated']:.5e} | {errs} | {p1['n_dofs'] if p1 else '-'} |")
+        assumed = " (p=2 assumed)" if r["assumed_order"] else ""
+        lines.append(
+            f"| {r['name']} | {r['d']:.4g} | {r['order']:.2f}{assumed} "
+            f"| {r['extrapolated']:.5e} | {errs} | {p1['n_dofs'] if p1 else '-'} |"
+        )
     if prod_err:
         lines.append("")
-        lines.append(f"production (scale 1.0): median est. error {100 * statistics.median(prod_err):.2f} %, "
-                     f"worst {100 * max(prod_err):.2f} % over {len(prod_err)} cases")
+        lines.append(
+            f"production (scale 1.0): median est. error {100 * statistics.median(prod_err):.2f} %, "
+            f"worst {100 * max(prod_err):.2f} % over {len(prod_err)} cases"
+        )
     (args.out / "summary.md").write_text("\n".join(lines) + "\n")
     print("\n".join(lines))
 

@@ -37,7 +37,7 @@ __all__ = [
 ]
 
 #: numpy 2 renamed trapz to trapezoid (trapz warns, then goes away)
-trapezoid = getattr(np, "trapezoid", None) or np.trapz
+trapezoid = getattr(np, "trapezoid", None) or np.trapz  # noqa: NPY201 - numpy 1.24
 
 
 def _version_tuple(s: str) -> tuple[int, ...]:
@@ -50,7 +50,7 @@ def _version_tuple(s: str) -> tuple[int, ...]:
 
 @lru_cache(maxsize=1)
 def dolfinx_version() -> tuple[int, ...]:
-    """dolfinx version as a tuple, e.g. (0, 5, 2)."""
+    """Dolfinx version as a tuple, e.g. (0, 5, 2)."""
     import dolfinx
 
     return _version_tuple(dolfinx.__version__)
@@ -58,7 +58,7 @@ def dolfinx_version() -> tuple[int, ...]:
 
 @lru_cache(maxsize=1)
 def gmsh_version() -> tuple[int, ...]:
-    """gmsh version as a tuple."""
+    """Gmsh version as a tuple."""
     import gmsh
 
     return _version_tuple(gmsh.__version__)
@@ -113,7 +113,7 @@ def petsc_vec(u):
 
 
 def model_to_mesh(model, comm, rank: int = 0, gdim: int = 3):
-    """gmsh model -> (mesh, cell_tags, facet_tags); a 3-tuple in both 0.5 and 0.9."""
+    """Gmsh model -> (mesh, cell_tags, facet_tags); a 3-tuple in both 0.5 and 0.9."""
     from dolfinx.io import gmshio
 
     out = gmshio.model_to_mesh(model, comm, rank, gdim=gdim)

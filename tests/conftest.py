@@ -19,10 +19,20 @@ def mpirun_cmd(n: int) -> list[str]:
 
 
 def run_mpi(n: int, args: list[str], timeout: float = 900) -> subprocess.CompletedProcess:
-    env = dict(os.environ, OMP_NUM_THREADS="1", OMPI_ALLOW_RUN_AS_ROOT="1",
-               OMPI_ALLOW_RUN_AS_ROOT_CONFIRM="1", OMPI_MCA_rmaps_base_oversubscribe="1")
-    return subprocess.run(mpirun_cmd(n) + [sys.executable] + args, capture_output=True,
-                          text=True, timeout=timeout, env=env)
+    env = dict(
+        os.environ,
+        OMP_NUM_THREADS="1",
+        OMPI_ALLOW_RUN_AS_ROOT="1",
+        OMPI_ALLOW_RUN_AS_ROOT_CONFIRM="1",
+        OMPI_MCA_rmaps_base_oversubscribe="1",
+    )
+    return subprocess.run(
+        mpirun_cmd(n) + [sys.executable] + args,
+        capture_output=True,
+        text=True,
+        timeout=timeout,
+        env=env,
+    )
 
 
 @pytest.fixture

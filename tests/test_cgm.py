@@ -22,8 +22,7 @@ L, DP = 0.01, 1.0
 
 @pytest.mark.parametrize(
     "packing, d, c",
-    [("SC", 1e-3, (0.005,) * 3), ("BCC", 5e-4, (0.005, 0.001, 0.001)),
-     ("FCC", 3e-4, (0.005,) * 3)],
+    [("SC", 1e-3, (0.005,) * 3), ("BCC", 5e-4, (0.005, 0.001, 0.001)), ("FCC", 3e-4, (0.005,) * 3)],
 )
 def test_shares_sum_to_one_and_closed_forms(packing, d, c):
     cell = UnitCell.from_params(packing, d=d, center=c)

@@ -42,12 +42,25 @@ def test_mesh_json():
     rec = json.loads(r.stdout)  # stdout is exactly one JSON document
     assert isinstance(rec, dict)
     for key in (
-        "packing", "d", "pos", "porosity_analytic", "porosity_design", "porosity_mesh",
-        "porosity_geometry", "physical_groups", "mesh", "cgm_v", "cgm_s", "d_over_D", "offsets",
+        "packing",
+        "d",
+        "pos",
+        "porosity_analytic",
+        "porosity_design",
+        "porosity_mesh",
+        "porosity_geometry",
+        "physical_groups",
+        "mesh",
+        "cgm_v",
+        "cgm_s",
+        "d_over_D",
+        "offsets",
     ):
         assert key in rec, key
     assert rec["packing"] == "SC" and rec["d"] == 0.001 and rec["pos"] == [0.005] * 3
-    assert rec["porosity_mesh"] == pytest.approx(rec["porosity_analytic"], rel=5e-3)  # "coarse": 1.3 mm elements on the large spheres
+    assert rec["porosity_mesh"] == pytest.approx(
+        rec["porosity_analytic"], rel=5e-3
+    )  # "coarse": 1.3 mm elements on the large spheres
     assert rec["porosity_geometry"] == pytest.approx(rec["porosity_analytic"], rel=1e-6)
     # the small sphere is solid: the design porosity is the skeleton's minus its share
     assert rec["porosity_design"] < 1 - 3.14159 / 6
@@ -55,8 +68,18 @@ def test_mesh_json():
     assert "small" in groups and "inlet" in groups and "outlet" in groups and "fluid" in groups
     assert len(set(groups.values())) == len(groups)
     m = rec["mesh"]
-    for key in ("n_nodes", "n_cells", "order", "h_min", "h_max", "quality_min", "quality_mean",
-                "fluid_volume", "geometric_volume", "wall_time_s"):
+    for key in (
+        "n_nodes",
+        "n_cells",
+        "order",
+        "h_min",
+        "h_max",
+        "quality_min",
+        "quality_mean",
+        "fluid_volume",
+        "geometric_volume",
+        "wall_time_s",
+    ):
         assert key in m, key
     assert m["order"] == 2 and m["n_cells"] > 1000
     assert rec["porosity_mesh"] == pytest.approx(m["fluid_volume"] / 0.01**3, rel=1e-12)
@@ -84,21 +107,37 @@ def test_demo_one_packing_json():
 @pytest.mark.parametrize(
     "args, needle",
     [
-        (["mesh", "--packing", "SC", "--d", "-1", "--pos", "0.005", "0.005", "0.005"],
-         "diameter=-1.0 must be a finite number > 0"),
-        (["mesh", "--packing", "SC", "--d", "0.003", "--pos", "0.0075", "0.0075", "0.0075"],
-         "overlaps large sphere 'sc_111'"),
-        (["mesh", "--packing", "SC", "--d", "0.001", "--pos", "0.005", "0.02", "0.005"],
-         "y=0.02 m is outside the cell, allowed (0, 0.01)"),
+        (
+            ["mesh", "--packing", "SC", "--d", "-1", "--pos", "0.005", "0.005", "0.005"],
+            "diameter=-1.0 must be a finite number > 0",
+        ),
+        (
+            ["mesh", "--packing", "SC", "--d", "0.003", "--pos", "0.0075", "0.0075", "0.0075"],
+            "overlaps large sphere 'sc_111'",
+        ),
+        (
+            ["mesh", "--packing", "SC", "--d", "0.001", "--pos", "0.005", "0.02", "0.005"],
+            "y=0.02 m is outside the cell, allowed (0, 0.01)",
+        ),
         (["mesh", "--packing", "HCP", "--no-small"], "packing='HCP'"),
-        (["mesh", "--packing", "SC", "--no-small", "--skeleton-radius", "0.003"],
-         "allowed range (0, 0.0025]"),
+        (
+            ["mesh", "--packing", "SC", "--no-small", "--skeleton-radius", "0.003"],
+            "allowed range (0, 0.0025]",
+        ),
         (["mesh", "--packing", "SC", "--d", "0.001"], "--d and --pos are required"),
         (["mesh", *SC_ARGS, "--resolution", "medium"], "invalid choice: 'medium'"),
         (["demo", "--packing", "HCP"], "--packing='HCP'"),
     ],
-    ids=["negative-d", "overlap", "outside", "packing", "skeleton-radius", "missing-pos",
-         "resolution", "demo-packing"],
+    ids=[
+        "negative-d",
+        "overlap",
+        "outside",
+        "packing",
+        "skeleton-radius",
+        "missing-pos",
+        "resolution",
+        "demo-packing",
+    ],
 )
 def test_bad_input_exits_2_with_one_line(args, needle):
     r = run(*args)

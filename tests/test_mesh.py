@@ -144,4 +144,3 @@ def test_write_xdmf_and_msh(meshes, tmp_path):
     vol = _integrate(mesh, ufl.dx(domain=mesh))
     assert vol == pytest.approx(_integrate(cm.mesh, ufl.dx(domain=cm.mesh)), rel=1e-9)
     assert math.isfinite(vol)
-

@@ -106,23 +106,52 @@ def test_richardson_recovers_known_order():
 @pytest.mark.mpi
 def test_serial_and_two_ranks_agree(mpirun):
     # the CLI prints the JSON on rank 0 only; same gmsh mesh (built on rank 0), same direct solve
-    args = ["-m", "dragnet", "solve", "--packing", "SC", "--d", "0.001", "--pos", "0.005",
-            "0.005", "0.005", "--resolution", "coarse", "--solver", "direct", "--json"]
+    args = [
+        "-m",
+        "dragnet",
+        "solve",
+        "--packing",
+        "SC",
+        "--d",
+        "0.001",
+        "--pos",
+        "0.005",
+        "0.005",
+        "0.005",
+        "--resolution",
+        "coarse",
+        "--solver",
+        "direct",
+        "--json",
+    ]
     out = mpirun(2, args)
     assert out.returncode == 0, out.stderr[-3000:]
     rec = json.loads(out.stdout)
     assert rec["n_ranks"] == 2
     # the CLI contract of `dragnet solve --json`
-    for key in ("forces", "small_drag", "small_drag_normalized", "cgm_v", "cgm_s", "flux",
-                "permeability", "porosity", "balance_error", "n_cells", "n_dofs",
-                "iterations", "wall_time_s"):
+    for key in (
+        "forces",
+        "small_drag",
+        "small_drag_normalized",
+        "cgm_v",
+        "cgm_s",
+        "flux",
+        "permeability",
+        "porosity",
+        "balance_error",
+        "n_cells",
+        "n_dofs",
+        "iterations",
+        "wall_time_s",
+    ):
         assert key in rec, key
     assert rec["small_drag_normalized"] == pytest.approx(rec["small_drag"] / 1e-4, rel=1e-12)
     small = next(f for f in rec["forces"] if f["name"] == "small")
     assert rec["small_drag"] == small["F"][1]
     assert rec["permeability"] == pytest.approx(1e-3 * rec["flux"] / L**2 * L / 1.0, rel=1e-12)
-    serial = solve(UnitCell.from_params("SC", **CASES["SC"]), "coarse",
-                   StokesParams(solver="direct"))
+    serial = solve(
+        UnitCell.from_params("SC", **CASES["SC"]), "coarse", StokesParams(solver="direct")
+    )
     assert rec["n_dofs"] == serial.n_dofs
     for f, g in zip(rec["forces"], serial.forces, strict=True):
         assert f["name"] == g.name

@@ -2,9 +2,9 @@
 
 from ._formulas import (
     GAMMA_W,
-    G,
     MU_WATER,
     RHO_W,
+    G,
     cgm_s_drag,
     cgm_s_share,
     cgm_v_drag,

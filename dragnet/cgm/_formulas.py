@@ -42,9 +42,9 @@ def _shares(x: np.ndarray, axis: int) -> np.ndarray:
 
 
 def cgm_v_share(volumes, axis: int = -1) -> np.ndarray:
-    """CGM-V weight of each particle: its share of the total drag by volume.
+    r"""CGM-V weight of each particle: its share of the total drag by volume.
 
-    .. math:: F_i / F_D = V_i / \\sum_j V_j = V_i / ((1 - n) V)
+    .. math:: F_i / F_D = V_i / \sum_j V_j = V_i / ((1 - n) V)
 
     Eqs. 5.7–5.8 of the study: ``F_Dpi = F_D V_pi / ((1 - n) V)``; the solid volume of the REV
     ``(1 - n) V`` is the sum of the particle volumes inside it.
@@ -65,9 +65,9 @@ def cgm_v_share(volumes, axis: int = -1) -> np.ndarray:
 
 
 def cgm_s_share(areas, axis: int = -1) -> np.ndarray:
-    """CGM-S weight of each particle: its share of the total drag by surface.
+    r"""CGM-S weight of each particle: its share of the total drag by surface.
 
-    .. math:: F_i / F_D = A_i / \\sum_j A_j
+    .. math:: F_i / F_D = A_i / \sum_j A_j
 
     Eq. 5.10 of the study (with the particle surface for A; for spheres the projected area
     πd²/4 is proportional to it, so the shares are the same).
@@ -83,9 +83,9 @@ def cgm_s_share(areas, axis: int = -1) -> np.ndarray:
 
 
 def cgm_v_drag(pressure_gradient, volume, porosity) -> np.ndarray:
-    """CGM-V drag on a particle [N].
+    r"""CGM-V drag on a particle [N].
 
-    .. math:: \\mathbf F_{Dp} = \\frac{-(\\nabla P - \\rho_w \\mathbf g)}{1 - n} V_p
+    .. math:: \mathbf F_{Dp} = \frac{-(\nabla P - \rho_w \mathbf g)}{1 - n} V_p
 
     Eq. 5.9 of the study, with the sign chosen so that the drag points down the gradient
     (along the flow). ``pressure_gradient`` is the driving gradient ∇P − ρ_w g [Pa/m]; for the
@@ -107,9 +107,9 @@ def cgm_v_drag(pressure_gradient, volume, porosity) -> np.ndarray:
 
 
 def cgm_s_drag(pressure_gradient, area, porosity, specific_surface, rho_s) -> np.ndarray:
-    """CGM-S drag on a particle [N].
+    r"""CGM-S drag on a particle [N].
 
-    .. math:: \\mathbf F_{Dp} = \\frac{-(\\nabla P - \\rho_w \\mathbf g)}{\\rho_s (1 - n) S_s} A_p
+    .. math:: \mathbf F_{Dp} = \frac{-(\nabla P - \rho_w \mathbf g)}{\rho_s (1 - n) S_s} A_p
 
     Eq. 5.12 of the study (eq. 5.11 with the specific surface S_s = total surface / total
     solid mass).
@@ -197,9 +197,9 @@ def kozeny_carman_conductivity(
     mu: float = MU_WATER,
     g: float = G,
 ) -> np.ndarray:
-    """Kozeny–Carman hydraulic conductivity [m/s] (eq. 4.8; Chapuis & Aubertin 2003).
+    r"""Kozeny–Carman hydraulic conductivity [m/s] (eq. 4.8; Chapuis & Aubertin 2003).
 
-    .. math:: K = \\frac{A\\, n^3}{D_R^2 S_s^2 (1 - n)^2},\\qquad D_R = \\gamma_s/\\gamma_w
+    .. math:: K = \frac{A\, n^3}{D_R^2 S_s^2 (1 - n)^2},\qquad D_R = \gamma_s/\gamma_w
 
     with S_s in m²/kg. ``A`` is dimensional (m⁵ s⁻¹ kg⁻²). The classical Kozeny–Carman law,
     k = n³ / (C_KC (1 − n)² S_v²) with S_v = ρ_s S_s the surface per solid volume and
@@ -234,9 +234,9 @@ def kozeny_carman_conductivity(
 
 
 def specific_surface_binary(porosity, omega, R, r, rho_s: float) -> np.ndarray:
-    """Specific surface of a coarse/fine sphere mixture [m²/kg] (eq. 4.12).
+    r"""Specific surface of a coarse/fine sphere mixture [m²/kg] (eq. 4.12).
 
-    .. math:: S_s = \\frac{1}{\\rho_s}\\,\\frac{3\\Omega/R + 3(1 - n - \\Omega)/r}{1 - n}
+    .. math:: S_s = \frac{1}{\rho_s}\,\frac{3\Omega/R + 3(1 - n - \Omega)/r}{1 - n}
 
     Parameters
     ----------

@@ -24,6 +24,7 @@ COMMANDS = (
     "_mesh",
     "_solve",
     "_convergence",
+    "_generate",
     "_demo",
 )
 

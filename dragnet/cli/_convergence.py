@@ -24,12 +24,20 @@ def register(subparsers) -> argparse.ArgumentParser:
     )
     add_cell_arguments(p)
     g = p.add_argument_group("study")
-    g.add_argument("--base", choices=tuple(RESOLUTIONS), default="production",
-                   help="resolution whose sizes are scaled")
+    g.add_argument(
+        "--base",
+        choices=tuple(RESOLUTIONS),
+        default="production",
+        help="resolution whose sizes are scaled",
+    )
     g.add_argument("--levels", type=int, default=3, help="number of mesh levels (>= 3)")
     g.add_argument("--ratio", type=float, default=1.3, help="refinement ratio between levels")
-    g.add_argument("--coarsest", type=float, default=1.69,
-                   help="size factor of the coarsest level relative to --base")
+    g.add_argument(
+        "--coarsest",
+        type=float,
+        default=1.69,
+        help="size factor of the coarsest level relative to --base",
+    )
     g.add_argument("--mode", choices=("cell", "periodic"), default="cell")
     g.add_argument("--json", action="store_true", help="print one JSON object on stdout only")
     return p
@@ -43,25 +51,45 @@ def run(args: argparse.Namespace) -> int:
 
     def progress(lv):
         if is_root():
-            print(f"  level scale={lv.scale:.3f}: {lv.n_dofs} dofs, drag {lv.drag:.6e}, "
-                  f"{lv.wall_time_s:.1f} s", file=sys.stderr, flush=True)
+            print(
+                f"  level scale={lv.scale:.3f}: {lv.n_dofs} dofs, drag {lv.drag:.6e}, "
+                f"{lv.wall_time_s:.1f} s",
+                file=sys.stderr,
+                flush=True,
+            )
 
     with stdout_to_stderr(args.json):
-        st = convergence_study(cell, args.base, args.levels, args.ratio, args.coarsest,
-                               StokesParams(mode=args.mode), progress=progress)
+        st = convergence_study(
+            cell,
+            args.base,
+            args.levels,
+            args.ratio,
+            args.coarsest,
+            StokesParams(mode=args.mode),
+            progress=progress,
+        )
     if not is_root():
         return 0
     rec = {
-        "packing": cell.packing, "d": cell.small.diameter, "pos": list(cell.small.center),
-        "ratio": args.ratio, "order": st.order, "assumed_order": st.assumed_order,
-        "extrapolated": st.extrapolated, "levels": [dataclasses.asdict(lv) for lv in st.levels],
+        "packing": cell.packing,
+        "d": cell.small.diameter,
+        "pos": list(cell.small.center),
+        "ratio": args.ratio,
+        "order": st.order,
+        "assumed_order": st.assumed_order,
+        "extrapolated": st.extrapolated,
+        "levels": [dataclasses.asdict(lv) for lv in st.levels],
     }
     if args.json:
         print_json(rec)
         return 0
-    print(f"observed order {st.order:.3g}{' (unusable: p=2 assumed)' if st.assumed_order else ''},"
-          f" extrapolated normalised drag {st.extrapolated:.6e}")
+    print(
+        f"observed order {st.order:.3g}{' (unusable: p=2 assumed)' if st.assumed_order else ''},"
+        f" extrapolated normalised drag {st.extrapolated:.6e}"
+    )
     for lv in st.levels:
-        print(f"  scale {lv.scale:.3f}: {lv.n_cells} cells, {lv.n_dofs} dofs, drag {lv.drag:.6e}"
-              f", est. error {100 * lv.error_estimate:.2f} %, balance {lv.balance_error:.2e}")
+        print(
+            f"  scale {lv.scale:.3f}: {lv.n_cells} cells, {lv.n_dofs} dofs, drag {lv.drag:.6e}"
+            f", est. error {100 * lv.error_estimate:.2f} %, balance {lv.balance_error:.2e}"
+        )
     return 0

@@ -179,7 +179,9 @@ def format_summary(rec: dict) -> str:
     pm = rec["porosity_mesh"]
     lines.append(
         f"  porosity: design {rec['porosity_design']:.6f}, meshed geometry "
-        f"{rec['porosity_analytic']:.6f}, mesh {pm:.6f}" if pm is not None else "  porosity: ?"
+        f"{rec['porosity_analytic']:.6f}, mesh {pm:.6f}"
+        if pm is not None
+        else "  porosity: ?"
     )
     m = rec["mesh"]
     lines.append(

@@ -58,8 +58,13 @@ def result_record(res, cell) -> dict:
     rec.update(
         mode=res.params.mode,
         forces=[
-            {"name": f.name, "F": list(f.F), "F_surface": list(f.F_surface),
-             "cut_correction": f.cut_correction, "fraction": f.fraction}
+            {
+                "name": f.name,
+                "F": list(f.F),
+                "F_surface": list(f.F_surface),
+                "cut_correction": f.cut_correction,
+                "fraction": f.fraction,
+            }
             for f in res.forces
         ],
         face_forces=res.face_forces,
@@ -105,17 +110,27 @@ def run(args: argparse.Namespace) -> int:
     if args.json:
         print_json(rec)
         return 0
-    print(f"{cell.packing} cell, {args.mode} mode, {args.resolution} mesh: "
-          f"{res.mesh.n_cells} cells, {res.n_dofs} dofs, {res.solver.ksp}, "
-          f"{res.solver.iterations} it, {res.timings.total:.1f} s")
+    print(
+        f"{cell.packing} cell, {args.mode} mode, {args.resolution} mesh: "
+        f"{res.mesh.n_cells} cells, {res.n_dofs} dofs, {res.solver.ksp}, "
+        f"{res.solver.iterations} it, {res.timings.total:.1f} s"
+    )
     for f in res.forces:
-        print(f"  {f.name:12s} F = ({f.F[0]: .4e}, {f.F[1]: .4e}, {f.F[2]: .4e}) N"
-              f"   F_y/(dP L^2) = {f.F[1] / res.total_force:.5g}")
+        print(
+            f"  {f.name:12s} F = ({f.F[0]: .4e}, {f.F[1]: .4e}, {f.F[2]: .4e}) N"
+            f"   F_y/(dP L^2) = {f.F[1] / res.total_force:.5g}"
+        )
     if cell.small:
-        print(f"  small sphere: F_y/(dP L^2) = {res.small_drag_normalized:.6g} "
-              f"(CGM-V {rec['cgm_v']:.4g}, CGM-S {rec['cgm_s']:.4g})")
-    print(f"  flux {res.flux:.5e} m^3/s, permeability {res.permeability:.5e} m^2, "
-          f"porosity {res.porosity:.5f}")
-    print(f"  force balance error: surface integral {res.balance_error:.2e}, "
-          f"variational {res.balance_error_variational:.2e}")
+        print(
+            f"  small sphere: F_y/(dP L^2) = {res.small_drag_normalized:.6g} "
+            f"(CGM-V {rec['cgm_v']:.4g}, CGM-S {rec['cgm_s']:.4g})"
+        )
+    print(
+        f"  flux {res.flux:.5e} m^3/s, permeability {res.permeability:.5e} m^2, "
+        f"porosity {res.porosity:.5f}"
+    )
+    print(
+        f"  force balance error: surface integral {res.balance_error:.2e}, "
+        f"variational {res.balance_error_variational:.2e}"
+    )
     return 0

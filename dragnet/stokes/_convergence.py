@@ -139,7 +139,9 @@ def convergence_study(
                 wall_time_s=res.timings.total,
             )
         )
-        log.info("level %d: scale %.3f, %d dofs, drag %.6e", k, mp.scale, res.n_dofs, rows[-1]["drag"])
+        log.info(
+            "level %d: scale %.3f, %d dofs, drag %.6e", k, mp.scale, res.n_dofs, rows[-1]["drag"]
+        )
         if progress:
             progress(ConvergenceLevel(**rows[-1], error_estimate=float("nan")))
     f = [r["drag"] for r in rows]

@@ -55,7 +55,9 @@ class StokesParams:
         if self.mode not in MODES:
             raise ValueError(f"mode={self.mode!r} is not one of {MODES}")
         if self.solver not in ("auto", "iterative", "direct"):
-            raise ValueError(f"solver={self.solver!r} is not one of ('auto', 'iterative', 'direct')")
+            raise ValueError(
+                f"solver={self.solver!r} is not one of ('auto', 'iterative', 'direct')"
+            )
         for name in ("mu", "rtol"):
             v = getattr(self, name)
             if not (np.isfinite(v) and v > 0):

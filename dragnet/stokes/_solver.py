@@ -129,9 +129,9 @@ def solve_mesh(
         # degree 4: exact for p·(v·n) ds on facets with curved (in-plane) edges, matching the
         # exact volume term above
         ds4 = ufl.Measure("ds", domain=msh, subdomain_data=ft, metadata={"quadrature_degree": 4})
-        L_u = -p_in * ufl.dot(v, n) * ds4(tags.faces["inlet"]) - p_out * ufl.dot(
-            v, n
-        ) * ds4(tags.faces["outlet"])
+        L_u = -p_in * ufl.dot(v, n) * ds4(tags.faces["inlet"]) - p_out * ufl.dot(v, n) * ds4(
+            tags.faces["outlet"]
+        )
         a_pp = None
     a = [[a_uu, a_up], [a_pu, a_pp]]
     Lf = [L_u, zero_q * q * dx]
@@ -164,9 +164,7 @@ def solve_mesh(
     # --- forces -----------------------------------------------------------------------------
     names = list(tags.spheres)
     # residual of the momentum equation, R(v) = a((u_h, p_h), (v, 0)) − ℓ(v)
-    R = fem.form(
-        2 * mu * ufl.inner(eps(uh), eps(v)) * dx - ph * ufl.div(v) * dx_div - L_u
-    )
+    R = fem.form(2 * mu * ufl.inner(eps(uh), eps(v)) * dx - ph * ufl.div(v) * dx_div - L_u)
     from dolfinx.fem.petsc import assemble_vector
 
     r = assemble_vector(R)
@@ -193,9 +191,7 @@ def solve_mesh(
 
     t_sol = traction_on_solid(uh, ph, mu, n)
     F_surf = {nm: np.array([surf(t_sol[k], tags.spheres[nm]) for k in range(3)]) for nm in names}
-    face_forces = {
-        fc: [surf(t_sol[k], tg) for k in range(3)] for fc, tg in tags.faces.items()
-    }
+    face_forces = {fc: [surf(t_sol[k], tg) for k in range(3)] for fc, tg in tags.faces.items()}
     flux = surf(ufl.dot(uh, n), tags.faces["outlet"])
     fluid_vol = comm.allreduce(fem.assemble_scalar(fem.form(1.0 * dx)), op=MPI.SUM)
 
@@ -231,8 +227,13 @@ def solve_mesh(
         Fv = F_var[nm] + np.array([0.0, corr[nm], 0.0])
         Fs = F_surf[nm] + np.array([0.0, corr[nm], 0.0])
         forces.append(
-            SphereForce(nm, tuple(map(float, Fv)), tuple(map(float, Fs)), float(corr[nm]),
-                        fractions.get(nm, 1.0))
+            SphereForce(
+                nm,
+                tuple(map(float, Fv)),
+                tuple(map(float, Fs)),
+                float(corr[nm]),
+                fractions.get(nm, 1.0),
+            )
         )
     total = dp * L**2
     bal_s = abs(sum(f.F_surface[1] for f in forces) - total) / abs(total) if total else 0.0
@@ -325,9 +326,8 @@ def _mpc_matrix_nest(a, mpcs, bcs):
     the constant pressure is no longer a null vector, MINRES cannot converge and GMRES finds a
     wrong solution. Letting PETSc allocate the missing entries gives the exact ``K^T A K``.
     """
-    from petsc4py import PETSc
-
     import dolfinx_mpc
+    from petsc4py import PETSc
 
     A = dolfinx_mpc.create_matrix_nest(a, mpcs)
     for i, row in enumerate(a):
@@ -384,7 +384,6 @@ def _solve_linear(a_form, L_form, a_ufl, bcs, V, Q, mu, dx, kind, params, mpcs):
     comm = V.mesh.comm
     t0 = time.perf_counter()
     p, q = ufl.TrialFunction(Q), ufl.TestFunction(Q)
-    u, v = ufl.TrialFunction(V), ufl.TestFunction(V)
     a_p = fem.form([[a_ufl[0][0], None], [None, (1.0 / mu) * p * q * dx]])
     bcs_L = fem.bcs_by_block(fem.extract_function_spaces(L_form), bcs)
     if mpcs is None:
@@ -458,7 +457,9 @@ def _solve_linear(a_form, L_form, a_ufl, bcs, V, Q, mu, dx, kind, params, mpcs):
     rel = res.norm() / bnorm if bnorm > 0 else res.norm()
     t_solve = time.perf_counter() - t0
     if reason < 0:
-        raise RuntimeError(f"{desc} did not converge (reason {reason}, relative residual {rel:.3e})")
+        raise RuntimeError(
+            f"{desc} did not converge (reason {reason}, relative residual {rel:.3e})"
+        )
 
     uh = fem.Function(mpcs[0].function_space if mpcs else V)
     ph = fem.Function(mpcs[1].function_space if mpcs else Q)

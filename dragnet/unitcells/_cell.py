@@ -312,8 +312,8 @@ class UnitCell:
     def design_radius(self) -> float:
         """Large-sphere radius of the designed skeleton [m] (touching unless set)."""
         p = self.params
-        return p.skeleton_radius if p.skeleton_radius is not None else touching_radius(
-            p.packing, p.L
+        return (
+            p.skeleton_radius if p.skeleton_radius is not None else touching_radius(p.packing, p.L)
         )
 
     @property
@@ -402,8 +402,10 @@ class UnitCell:
                 ng[:, j] = np.hypot(
                     np.maximum(radial - n.radius, 0), np.maximum(np.abs(t) - n.height, 0)
                 )
-            out["neck"] = ([f"neck of {n.owner} at {np.round(n.point, 9).tolist()}"
-                            for n in self.necks], ng - r)
+            out["neck"] = (
+                [f"neck of {n.owner} at {np.round(n.point, 9).tolist()}" for n in self.necks],
+                ng - r,
+            )
         return out
 
     def valid_mask(self, centers, radii) -> np.ndarray:

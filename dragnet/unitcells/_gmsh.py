@@ -79,7 +79,14 @@ class MeshParams:
         if self.order not in (1, 2):
             raise ValueError(f"order={self.order!r} must be 1 or 2")
         for name in (
-            "h_bulk", "h_large", "small_n", "growth", "gap_n", "gap_n_small", "h_min", "scale"
+            "h_bulk",
+            "h_large",
+            "small_n",
+            "growth",
+            "gap_n",
+            "gap_n_small",
+            "h_min",
+            "scale",
         ):
             v = getattr(self, name)
             if not (isinstance(v, int | float) and math.isfinite(v) and v > 0):
@@ -341,7 +348,7 @@ def set_size_field(model, cell: UnitCell, mp: MeshParams) -> int:
         for n, c in lattice
         if np.all(c > -R - h_bulk) and np.all(c < L + R + h_bulk)  # touches the cell
     ]
-    for n, c in near:
+    for _, c in near:
         if np.all(c >= -R) and np.all(c <= L + R):
             add(f"{_num(h_large)}+{_num(g)}*{_dist_expr(c, R)}")
     bodies = [(c, R) for _, c in near]
