@@ -165,8 +165,6 @@ def _sc_array(c):
 
 
 def test_hasimoto_sangani_acrivos_periodic_mode_and_periodicity():
-    from dragnet._compat import eval_points
-
     c = 0.1
     a, cell = _sc_array(c)
     cm = mesh_cell(cell, MeshParams(scale=0.8), periodic=True)
@@ -174,22 +172,25 @@ def test_hasimoto_sangani_acrivos_periodic_mode_and_periodicity():
     K = (res.params.dp * L**2 / 8) / (6 * math.pi * res.params.mu * a * res.superficial_velocity)
     assert K == pytest.approx(hasimoto_K(c), rel=0.01)
     assert res.balance_error_variational < 1e-9
-    # periodic to 1e-10: u on the upper faces equals u on the lower faces
+    # periodic to 1e-10: every dof on an upper face equals its image on the lower face
+    from scipy.spatial import cKDTree
+
     u, p = res.fields
-    rng = np.random.default_rng(0)
-    for axis in range(3):
-        pts = rng.uniform(0, L, size=(40, 3))
-        pts[:, axis] = L
-        lo = pts.copy()
-        lo[:, axis] = 0.0
-        hi_v, lo_v = eval_points(u, pts), eval_points(u, lo)
-        ok = np.isfinite(hi_v[:, 0]) & np.isfinite(lo_v[:, 0])  # outside the spheres
-        assert ok.sum() > 10
-        scale = np.abs(hi_v[ok]).max()
-        assert np.abs(hi_v[ok] - lo_v[ok]).max() < 1e-10 * scale
-        assert np.abs(eval_points(p, pts)[ok] - eval_points(p, lo)[ok]).max() < 1e-10 * (
-            res.params.dp
-        )
+    for f, bs in ((u, 3), (p, 1)):
+        x = f.function_space.tabulate_dof_coordinates()
+        vals = f.x.array.reshape(-1, bs)[: len(x)]
+        tree = cKDTree(x)
+        n_checked = 0
+        for axis in range(3):
+            upper = np.flatnonzero(np.abs(x[:, axis] - L) < 1e-9 * L)
+            img = x[upper].copy()
+            img[:, axis] -= L
+            dist, j = tree.query(img)
+            assert dist.max() < 1e-9 * L  # matching face meshes
+            scale = np.abs(vals).max()
+            assert np.abs(vals[upper] - vals[j]).max() < 1e-10 * scale
+            n_checked += len(upper)
+        assert n_checked > 100
 
 
 def test_cell_and_periodic_modes_agree_for_the_skeleton():
