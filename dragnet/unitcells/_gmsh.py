@@ -99,7 +99,9 @@ class MeshParams:
         return replace(self, scale=self.scale * factor)
 
 
-#: Named resolutions; ``production`` is chosen by the convergence study (benchmarks/).
+#: Named resolutions. ``production`` was chosen with ``benchmarks/convergence_study.py``
+#: (results in ``benchmarks/results/convergence/summary.md``): a skeleton meshed coarsely
+#: (its near-contact fluid is almost stagnant) and a fine small sphere.
 _PRODUCTION = MeshParams(h_bulk=0.15, h_large=0.08, gap_n=0.7, h_min=0.01, small_n=8.0, growth=0.25)
 RESOLUTIONS = {
     "coarse": _PRODUCTION.refined(1.6),

@@ -1,0 +1,179 @@
+"""``dragnet generate``: a resumable, fault-tolerant sweep of Stokes solves into a dataset."""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import sys
+
+from dragnet.unitcells import RESOLUTIONS
+
+from ._common import add_command, print_json, stdout_to_stderr
+
+__all__ = ["register", "run"]
+
+log = logging.getLogger(__name__)
+
+#: Exit code when another sweep holds the dataset's lock.
+EXIT_LOCKED = 3
+#: Exit code when the sweep finished but some of its cases are recorded as failed.
+EXIT_INCOMPLETE = 1
+
+
+def register(subparsers) -> argparse.ArgumentParser:
+    """Add the ``generate`` subcommand."""
+    p = add_command(
+        subparsers,
+        "generate",
+        run,
+        help="solve many cells into a dataset (resumable; local or MPI workers)",
+        description=(
+            "Solve Stokes flow for many small-sphere placements and write one checksummed "
+            "record per case into OUT/records/. Re-running the same command skips the finished "
+            "cases and recomputes missing or corrupt ones; failed cases are recorded with "
+            "their error (re-run them with --retry-failed). Exit code 0: every case is ok; 1: "
+            "some cases failed; 2: bad input; 3: another sweep holds OUT. MPI: 'mpirun -n K "
+            "python -m mpi4py.futures -m dragnet generate ... --executor mpi' (K-1 workers)."
+        ),
+    )
+    src = p.add_argument_group("cases (one of)")
+    one = src.add_mutually_exclusive_group()
+    one.add_argument(
+        "--grid",
+        choices=("SC", "BCC", "FCC", "all"),
+        help="the valid Table 5.1 grid cases of one packing or all three",
+    )
+    one.add_argument(
+        "--random",
+        type=int,
+        metavar="N",
+        help="N random valid cases of --packing (uniform within its Table 5.1 "
+        "ranges, seeded by --seed)",
+    )
+    one.add_argument(
+        "--cases",
+        metavar="FILE.csv",
+        help="cases from a CSV with columns packing,d,x,y,z [m] (case_id optional)",
+    )
+    one.add_argument(
+        "--consolidate-only",
+        action="store_true",
+        help="solve nothing: write the CSV (--csv, default OUT/dataset.csv) from "
+        "the records of OUT",
+    )
+    src.add_argument("--packing", choices=("SC", "BCC", "FCC"), help="packing of --random")
+    src.add_argument("--seed", type=int, default=0, help="seed of --random")
+    src.add_argument("--limit", type=int, metavar="N", help="only the first N cases (demos, tests)")
+    g = p.add_argument_group("sweep")
+    g.add_argument("--out", required=True, metavar="DIR", help="dataset folder")
+    g.add_argument(
+        "--resolution", choices=tuple(RESOLUTIONS), default="production", help="mesh resolution"
+    )
+    g.add_argument(
+        "--clearance",
+        type=float,
+        default=2e-5,
+        help="smallest gap [m] between the small sphere and a large one",
+    )
+    g.add_argument(
+        "--mode",
+        choices=("cell", "periodic"),
+        default="cell",
+        help="boundary conditions (see 'dragnet solve --help')",
+    )
+    g.add_argument("--workers", type=int, default=1, help="worker processes of the local executor")
+    g.add_argument(
+        "--executor",
+        choices=("local", "mpi"),
+        default="local",
+        help="local: process pool on this machine; mpi: the worker ranks of "
+        "'mpirun -n K python -m mpi4py.futures -m dragnet generate ...'",
+    )
+    g.add_argument(
+        "--retry-failed", action="store_true", help="re-run the cases recorded as failed"
+    )
+    g.add_argument(
+        "--csv",
+        metavar="PATH",
+        help="consolidate all valid records of OUT into this CSV at the end",
+    )
+    g.add_argument(
+        "--no-progress",
+        action="store_true",
+        help="no progress bar (default: shown when stderr is a terminal)",
+    )
+    g.add_argument(
+        "--progress", action="store_true", help="progress bar even when stderr is not a terminal"
+    )
+    g.add_argument(
+        "--json", action="store_true", help="print the summary as one JSON object on stdout only"
+    )
+    return p
+
+
+def _cases(args):
+    from dragnet.dataset import grid_cases, random_cases, read_cases_csv
+
+    if args.grid:
+        cases = grid_cases(args.grid, clearance=args.clearance)
+    elif args.random is not None:
+        if not args.packing:
+            raise ValueError("--random needs --packing SC|BCC|FCC")
+        cases = random_cases(args.random, args.packing, seed=args.seed, clearance=args.clearance)
+    elif args.cases:
+        cases = read_cases_csv(args.cases)
+    else:
+        raise ValueError(
+            "give the cases: --grid, --random N --packing P, --cases FILE.csv "
+            "(or --consolidate-only)"
+        )
+    if args.limit is not None:
+        if args.limit < 0:
+            raise ValueError(f"--limit={args.limit} must be >= 0")
+        cases = cases[: args.limit]
+    return cases
+
+
+def run(args: argparse.Namespace) -> int:
+    """Run ``dragnet generate``."""
+    from dragnet.dataset import Sweep, SweepLocked, consolidate
+
+    if args.consolidate_only:
+        res = consolidate(args.out, args.csv)
+        if args.json:
+            print_json(res.to_dict())
+        else:
+            print(
+                f"{res.csv}: {res.rows} rows ({res.ok} ok, {res.failed} failed), "
+                f"{len(res.invalid)} invalid record files skipped"
+            )
+        return 0
+    if args.workers < 1:
+        raise ValueError(f"--workers={args.workers} must be >= 1")
+    cases = _cases(args)
+    progress = False if args.no_progress else (True if args.progress else None)
+    sweep = Sweep(
+        args.out,
+        cases,
+        resolution=args.resolution,
+        workers=args.workers,
+        clearance=args.clearance,
+        mode=args.mode,
+        executor=args.executor,
+        retry_failed=args.retry_failed,
+        progress=progress,
+        stdout_to_stderr=args.json,
+    )
+    try:
+        with stdout_to_stderr(args.json):
+            summary = sweep.run()
+            if args.csv:
+                summary.csv = consolidate(args.out, args.csv).csv
+    except SweepLocked as e:
+        print(f"dragnet generate: error: {e}", file=sys.stderr)
+        return EXIT_LOCKED
+    if args.json:
+        print_json(summary.to_dict())
+    else:
+        print(summary.format())
+    return 0 if summary.complete else EXIT_INCOMPLETE

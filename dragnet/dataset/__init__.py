@@ -1,0 +1,84 @@
+"""Datasets of resolved drags: case sources, a resumable sweep and its consolidated CSV.
+
+- Case sources: :func:`grid_cases` (the Table 5.1 grid), :func:`random_cases` (seeded,
+  uniform within the Table 5.1 ranges, invalid placements redrawn) and :func:`read_cases_csv`.
+- :func:`run_case`: one case -> one flat record (the columns of :data:`SCHEMA`).
+- :class:`Sweep`: one checksummed, atomically written record per case in
+  ``OUT/records/<case_id>.json``; re-runs skip finished cases, a lock stops two sweeps writing
+  one folder, a killed sweep loses only the cases in flight. Local process pool or MPI pool.
+- :func:`consolidate`: every valid record -> one CSV sorted by case_id.
+
+Importing this package is cheap (not even numpy): the names are loaded from the private modules
+on first use, so that a worker process can set its thread counts before numpy, PETSc and gmsh
+load.
+"""
+
+from __future__ import annotations
+
+import importlib
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:  # pragma: no cover - for linters and type checkers
+    from ._cases import grid_cases, random_cases, read_cases_csv, unique_cases, write_cases_csv
+    from ._consolidate import Consolidation, consolidate, read_dataset_csv
+    from ._record import RecordError, read_record, record_checksum, run_case, write_record
+    from ._schema import COLUMNS, RECORD_VERSION, SCHEMA, Column, schema_markdown
+    from ._sweep import EXECUTORS, Sweep, SweepLocked, SweepSummary, scan_records, sweep_lock
+
+__all__ = [
+    "COLUMNS",
+    "EXECUTORS",
+    "RECORD_VERSION",
+    "SCHEMA",
+    "Column",
+    "Consolidation",
+    "RecordError",
+    "Sweep",
+    "SweepLocked",
+    "SweepSummary",
+    "consolidate",
+    "grid_cases",
+    "random_cases",
+    "read_cases_csv",
+    "read_dataset_csv",
+    "read_record",
+    "record_checksum",
+    "run_case",
+    "scan_records",
+    "schema_markdown",
+    "sweep_lock",
+    "unique_cases",
+    "write_cases_csv",
+    "write_record",
+]
+
+_WHERE = {
+    **dict.fromkeys(
+        ("grid_cases", "random_cases", "read_cases_csv", "unique_cases", "write_cases_csv"),
+        "_cases",
+    ),
+    **dict.fromkeys(("Consolidation", "consolidate", "read_dataset_csv"), "_consolidate"),
+    **dict.fromkeys(
+        ("RecordError", "read_record", "record_checksum", "run_case", "write_record"), "_record"
+    ),
+    **dict.fromkeys(
+        ("COLUMNS", "RECORD_VERSION", "SCHEMA", "Column", "schema_markdown"), "_schema"
+    ),
+    **dict.fromkeys(
+        ("EXECUTORS", "Sweep", "SweepLocked", "SweepSummary", "scan_records", "sweep_lock"),
+        "_sweep",
+    ),
+}
+
+
+def __getattr__(name: str):
+    mod = _WHERE.get(name)
+    if mod is None:
+        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+    value = getattr(importlib.import_module(f"{__name__}.{mod}"), name)
+    globals()[name] = value
+    return value
+
+
+def __dir__():
+    return sorted(set(globals()) | set(__all__))

@@ -1,0 +1,116 @@
+"""All valid records of a dataset folder -> one CSV, sorted by case_id, written atomically."""
+
+from __future__ import annotations
+
+import csv
+import dataclasses
+import io
+import logging
+import os
+from pathlib import Path
+
+from ._record import atomic_write_bytes
+from ._schema import COLUMNS, SCHEMA
+from ._sweep import scan_records
+
+__all__ = ["consolidate", "Consolidation", "read_dataset_csv"]
+
+log = logging.getLogger("dragnet.dataset")
+
+
+@dataclasses.dataclass
+class Consolidation:
+    """What :func:`consolidate` wrote.
+
+    Attributes
+    ----------
+    csv : str
+        Path of the CSV.
+    rows : int
+        Data rows written.
+    ok, failed : int
+        Rows with status ``ok`` / ``failed``.
+    invalid : dict
+        Record files that were skipped (file name -> reason): truncated, checksum mismatch...
+    """
+
+    csv: str
+    rows: int
+    ok: int
+    failed: int
+    invalid: dict
+
+    def to_dict(self) -> dict:
+        """Plain-JSON representation."""
+        return dataclasses.asdict(self)
+
+
+def _cell(value) -> str:
+    if value is None:
+        return ""
+    if isinstance(value, bool):
+        return str(int(value))
+    if isinstance(value, float):
+        return repr(value)  # shortest exact round-trip
+    return str(value)
+
+
+def consolidate(
+    out_dir: str | os.PathLike,
+    csv_path: str | os.PathLike | None = None,
+    include_failed: bool = True,
+) -> Consolidation:
+    """Write every valid record of ``out_dir`` into one CSV, sorted by case_id.
+
+    Parameters
+    ----------
+    out_dir : path
+        Dataset folder of a :class:`Sweep`.
+    csv_path : path, optional
+        Output CSV (parent folders are created); default ``out_dir/dataset.csv``. Written
+        atomically: a reader sees the old file or the new one.
+    include_failed : bool
+        Also write the failed cases (``status = failed``, solver columns empty).
+
+    Returns
+    -------
+    Consolidation
+        Columns are :data:`dragnet.dataset.COLUMNS` (see ``data/README.md``); floats are written
+        with the shortest representation that reads back exactly, missing values as empty
+        cells. Invalid record files are skipped (and logged), never read as data.
+    """
+    out_dir = Path(out_dir)
+    if not out_dir.is_dir():
+        raise ValueError(f"{out_dir} is not a dataset folder (no such directory)")
+    csv_path = Path(csv_path) if csv_path is not None else out_dir / "dataset.csv"
+    good, bad = scan_records(out_dir)
+    for name, why in bad.items():
+        log.warning("skipping invalid record %s: %s", name, why)
+    rows = [good[k] for k in sorted(good)]
+    if not include_failed:
+        rows = [r for r in rows if r.get("status") == "ok"]
+    buf = io.StringIO()
+    w = csv.writer(buf, lineterminator="\n")
+    w.writerow(COLUMNS)
+    for r in rows:
+        w.writerow([_cell(r.get(c)) for c in COLUMNS])
+    atomic_write_bytes(csv_path, buf.getvalue().encode("utf-8"))
+    n_ok = sum(1 for r in rows if r.get("status") == "ok")
+    return Consolidation(str(csv_path), len(rows), n_ok, len(rows) - n_ok, bad)
+
+
+def read_dataset_csv(csv_path: str | os.PathLike) -> list[dict]:
+    """Read a consolidated CSV back, with values typed by :data:`SCHEMA` (empty -> None)."""
+    conv = {"str": str, "float": float, "int": int}
+    out = []
+    with open(csv_path, newline="", encoding="utf-8") as f:
+        for row in csv.DictReader(f):
+            rec = {}
+            for k, v in row.items():
+                col = SCHEMA.get(k)
+                if col is None or col.dtype == "str":
+                    rec[k] = v
+                else:
+                    rec[k] = None if v == "" else conv[col.dtype](v)
+            out.append(rec)
+    return out

@@ -1,0 +1,167 @@
+"""The columns of a dataset record and of the consolidated CSV (name, type, unit, meaning)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+__all__ = ["Column", "SCHEMA", "COLUMNS", "RECORD_VERSION", "schema_markdown"]
+
+#: Version of the record layout; stored in every record file.
+RECORD_VERSION = 1
+
+
+@dataclass(frozen=True)
+class Column:
+    """One column of the dataset.
+
+    Attributes
+    ----------
+    name : str
+        Column name (CSV header, record key).
+    dtype : {"str", "float", "int"}
+        Type of the value. Empty in the CSV (``None`` in a record) when not available, e.g.
+        the solver outputs of a failed case.
+    unit : str
+        SI unit, ``"-"`` for dimensionless numbers, ``""`` for text.
+    description : str
+        Meaning.
+    """
+
+    name: str
+    dtype: str
+    unit: str
+    description: str
+
+
+_COLUMNS = (
+    Column(
+        "case_id",
+        "str",
+        "",
+        "stable case identifier `PACKING-dD-xX-yY-zZ` (metres, 0.1 µm), "
+        "or the `case_id` of a cases CSV",
+    ),
+    Column("packing", "str", "", "skeleton packing: SC, BCC or FCC"),
+    Column("d", "float", "m", "small-sphere diameter"),
+    Column("x", "float", "m", "small-sphere centre, x (cell `[0, L]^3`)"),
+    Column("y", "float", "m", "small-sphere centre, y (the mean-flow direction)"),
+    Column("z", "float", "m", "small-sphere centre, z"),
+    Column("d_over_D", "float", "-", "d / D, D = twice the touching large-sphere radius"),
+    Column(
+        "porosity",
+        "float",
+        "-",
+        "porosity of the designed cell: ideal touching skeleton "
+        "(no contact necks) with the small sphere counted as solid (a DEM code's view)",
+    ),
+    Column(
+        "porosity_skeleton",
+        "float",
+        "-",
+        "porosity of the designed skeleton without the small sphere",
+    ),
+    Column(
+        "porosity_mesh",
+        "float",
+        "-",
+        "fluid volume of the mesh / L³ (meshed geometry with contact necks, small sphere included)",
+    ),
+    Column(
+        "dx",
+        "float",
+        "m",
+        "signed offset x(small) − x(nearest large centre); the nearest "
+        "centre may be a periodic image outside the cell",
+    ),
+    Column("dy", "float", "m", "signed offset y(small) − y(nearest large centre)"),
+    Column("dz", "float", "m", "signed offset z(small) − z(nearest large centre)"),
+    Column(
+        "cgm_v",
+        "float",
+        "-",
+        "CGM-V drag share of the small sphere (its volume / the solid volume of the cell)",
+    ),
+    Column(
+        "cgm_s",
+        "float",
+        "-",
+        "CGM-S drag share of the small sphere (its surface / the solid surface of the cell)",
+    ),
+    Column(
+        "fem_drag",
+        "float",
+        "-",
+        "resolved drag share: F_y of the small sphere "
+        "(variational form) / (ΔP L²); directly comparable with cgm_v and cgm_s",
+    ),
+    Column(
+        "fem_drag_surface",
+        "float",
+        "-",
+        "the same from the raw surface integral of σ·n (diagnostic)",
+    ),
+    Column("fem_fx", "float", "N", "force of the fluid on the small sphere, x (variational)"),
+    Column("fem_fy", "float", "N", "force on the small sphere, y (along the mean flow)"),
+    Column("fem_fz", "float", "N", "force on the small sphere, z"),
+    Column(
+        "balance_error",
+        "float",
+        "-",
+        "|Σ F_y(surface integral) over all spheres − ΔP L²| / (ΔP L²): mesh-resolution indicator",
+    ),
+    Column(
+        "balance_error_variational",
+        "float",
+        "-",
+        "the same for the variational forces (zero to solver tolerance)",
+    ),
+    Column("flux", "float", "m³/s", "volumetric flux through the outlet"),
+    Column("permeability", "float", "m²", "k = μ U L / ΔP with U = flux / L²"),
+    Column("n_cells", "int", "", "tetrahedra of the mesh"),
+    Column("n_dofs", "int", "", "unknowns (P2 velocity + P1 pressure)"),
+    Column("iterations", "int", "", "Krylov iterations (1 for the direct solver)"),
+    Column("residual", "float", "-", "final relative residual ‖b − Ax‖ / ‖b‖"),
+    Column("solver", "str", "", "linear solver (PETSc KSP + PC)"),
+    Column("wall_time_s", "float", "s", "wall time of the case: geometry, mesh, solve, forces"),
+    Column(
+        "mode",
+        "str",
+        "",
+        "boundary conditions: `cell` (pressure inlet/outlet, symmetric "
+        "lateral faces) or `periodic`",
+    ),
+    Column("resolution", "str", "", "named mesh resolution (coarse, production, fine)"),
+    Column(
+        "clearance",
+        "float",
+        "m",
+        "smallest allowed gap between the small sphere and a large sphere or neck",
+    ),
+    Column("L", "float", "m", "cell side"),
+    Column("dp", "float", "Pa", "pressure drop ΔP across the cell"),
+    Column("mu", "float", "Pa s", "dynamic viscosity μ"),
+    Column("mesh_params", "str", "", "mesh settings (JSON of `MeshParams`)"),
+    Column("versions", "str", "", "versions of dragnet, dolfinx, PETSc, gmsh, numpy... (JSON)"),
+    Column("status", "str", "", "`ok`, or `failed` (then the solver columns are empty)"),
+    Column("error", "str", "", "error message of a failed case (empty when ok)"),
+    Column("started", "str", "", "start of the case (UTC, ISO 8601)"),
+    Column("finished", "str", "", "end of the case (UTC, ISO 8601)"),
+    Column("worker", "str", "", "host:pid of the process that solved the case"),
+)
+
+#: Column name -> :class:`Column`, in CSV order.
+SCHEMA: dict[str, Column] = {c.name: c for c in _COLUMNS}
+#: Column names in CSV order.
+COLUMNS: tuple[str, ...] = tuple(SCHEMA)
+
+
+def schema_markdown() -> str:
+    """The schema as a Markdown table (the one in ``data/README.md``)."""
+
+    def esc(s: str) -> str:
+        return s.replace("|", "\\|")
+
+    lines = ["| column | type | unit | meaning |", "|---|---|---|---|"]
+    for c in _COLUMNS:
+        lines.append(f"| `{c.name}` | {c.dtype} | {c.unit or ''} | {esc(c.description)} |")
+    return "\n".join(lines) + "\n"

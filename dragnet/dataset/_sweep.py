@@ -1,0 +1,658 @@
+"""A resumable, fault-tolerant sweep over cases: one checksummed record file per case.
+
+Layout of a dataset folder::
+
+    OUT/
+      .lock              fcntl lock held by the running sweep (holds its pid and host)
+      sweep.json         settings of the dataset (resolution, clearance, mode, mesh settings)
+      sweep.log          log of every run (appended)
+      records/<case_id>.json
+
+Every finished case is written as soon as it finishes, atomically and with a checksum (see
+:mod:`._record`), by the sweep process only. A re-run skips the cases with a valid ``ok``
+record (and, unless ``retry_failed``, those with a valid ``failed`` record) and recomputes the
+rest, including any record that is truncated or fails its checksum. A killed sweep therefore
+loses at most the cases that were being solved.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import dataclasses
+import errno
+import json
+import logging
+import math
+import os
+import socket
+import sys
+import time
+import traceback
+from collections import deque
+from collections.abc import Callable, Iterable, Iterator
+from concurrent.futures import FIRST_COMPLETED, BrokenExecutor, wait
+from datetime import UTC, datetime
+from pathlib import Path
+
+from dragnet.unitcells import RESOLUTIONS, GridCase, MeshParams
+
+from ._cases import unique_cases
+from ._record import (
+    RecordError,
+    _resolution_name,
+    atomic_write_bytes,
+    failed_record,
+    mesh_params_dict,
+    read_record,
+    record_settings,
+    write_record,
+)
+
+__all__ = ["Sweep", "SweepLocked", "SweepSummary", "sweep_lock", "scan_records", "EXECUTORS"]
+
+log = logging.getLogger("dragnet.dataset")
+
+EXECUTORS = ("local", "mpi")
+LOCK_NAME = ".lock"
+MANIFEST_NAME = "sweep.json"
+LOG_NAME = "sweep.log"
+RECORDS_DIR = "records"
+
+
+class SweepLocked(RuntimeError):
+    """Another sweep holds the lock of the dataset folder."""
+
+
+@contextlib.contextmanager
+def sweep_lock(out_dir: str | os.PathLike) -> Iterator[Path]:
+    """Hold ``out_dir/.lock`` (``fcntl.flock``, non-blocking) for the duration of the block.
+
+    Raises
+    ------
+    SweepLocked
+        When another process holds it; the message names its pid and host.
+    """
+    import fcntl
+
+    path = Path(out_dir) / LOCK_NAME
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd = os.open(path, os.O_RDWR | os.O_CREAT | os.O_CLOEXEC, 0o644)
+    try:
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError as e:
+            if e.errno not in (errno.EAGAIN, errno.EACCES, errno.EWOULDBLOCK):
+                raise
+            holder = os.pread(fd, 200, 0).decode(errors="replace").strip() or "unknown"
+            raise SweepLocked(
+                f"another sweep is writing {path.parent} (lock {path} held by {holder}); "
+                "wait for it to finish, or use another --out"
+            ) from None
+        os.ftruncate(fd, 0)
+        os.pwrite(fd, f"pid {os.getpid()} on {socket.gethostname()}\n".encode(), 0)
+        yield path
+    finally:
+        os.close(fd)  # releases the lock
+
+
+def scan_records(out_dir: str | os.PathLike) -> tuple[dict[str, dict], dict[str, str]]:
+    """Every record file of a dataset folder: ``(valid records by case_id, bad files -> why)``."""
+    rdir = Path(out_dir) / RECORDS_DIR
+    good, bad = {}, {}
+    if not rdir.is_dir():
+        return good, bad
+    for p in sorted(rdir.glob("*.json")):
+        if p.name.startswith("."):
+            continue
+        try:
+            good[p.stem] = read_record(p)
+        except RecordError as e:
+            bad[p.name] = str(e)
+    return good, bad
+
+
+def _quantiles(values: list[float]) -> dict:
+    vals = sorted(v for v in values if v is not None and math.isfinite(v))
+    if not vals:
+        return {"n": 0, "min": None, "p50": None, "p90": None, "p99": None, "max": None}
+    import numpy as np
+
+    q = np.percentile(vals, [0, 50, 90, 99, 100])
+    return {
+        "n": len(vals),
+        **{k: float(v) for k, v in zip(("min", "p50", "p90", "p99", "max"), q, strict=True)},
+    }
+
+
+@dataclasses.dataclass
+class SweepSummary:
+    """What a sweep did.
+
+    Attributes
+    ----------
+    out_dir : str
+        Dataset folder.
+    total : int
+        Cases of this sweep.
+    done : int
+        Cases solved by this run (``ok``).
+    failed : int
+        Cases that failed in this run (recorded as ``failed``).
+    skipped : int
+        Cases skipped because they already had a valid ``ok`` record.
+    skipped_failed : int
+        Cases skipped because they already had a valid ``failed`` record (no ``retry_failed``).
+    recomputed_corrupt : int
+        Cases whose record file was invalid (truncated, checksum mismatch) and was recomputed.
+    balance_error : dict
+        Quantiles (n, min, p50, p90, p99, max) of ``balance_error`` over the ``ok`` cases of
+        the sweep (solved now or before).
+    wall_time_s : float
+        Duration of the run [s].
+    failed_cases : list of str
+        case_id of every case of the sweep whose record is ``failed``.
+    settings : dict
+        resolution, clearance, mode, executor, workers.
+    csv : str or None
+        Consolidated CSV, when one was written.
+    """
+
+    out_dir: str
+    total: int = 0
+    done: int = 0
+    failed: int = 0
+    skipped: int = 0
+    skipped_failed: int = 0
+    recomputed_corrupt: int = 0
+    balance_error: dict = dataclasses.field(default_factory=dict)
+    wall_time_s: float = 0.0
+    failed_cases: list = dataclasses.field(default_factory=list)
+    settings: dict = dataclasses.field(default_factory=dict)
+    csv: str | None = None
+
+    @property
+    def complete(self) -> bool:
+        """Every case of the sweep has an ``ok`` record."""
+        return not self.failed_cases
+
+    def to_dict(self) -> dict:
+        """Plain-JSON representation."""
+        d = dataclasses.asdict(self)
+        d["complete"] = self.complete
+        return d
+
+    def format(self) -> str:
+        """A few human-readable lines."""
+        be = self.balance_error
+        lines = [
+            f"sweep {self.out_dir}: {self.total} cases: {self.done} done, {self.failed} failed, "
+            f"{self.skipped} skipped (ok), {self.skipped_failed} skipped (failed before), "
+            f"{self.recomputed_corrupt} corrupt records recomputed; {self.wall_time_s:.1f} s",
+        ]
+        if be.get("n"):
+            lines.append(
+                f"  balance error over {be['n']} ok cases: min {be['min']:.2e}, median "
+                f"{be['p50']:.2e}, p90 {be['p90']:.2e}, p99 {be['p99']:.2e}, max {be['max']:.2e}"
+            )
+        if self.failed_cases:
+            shown = ", ".join(self.failed_cases[:10])
+            more = f" (+{len(self.failed_cases) - 10} more)" if len(self.failed_cases) > 10 else ""
+            lines.append(f"  failed: {shown}{more} (see {Path(self.out_dir) / LOG_NAME})")
+        if self.csv:
+            lines.append(f"  CSV: {self.csv}")
+        return "\n".join(lines)
+
+
+@contextlib.contextmanager
+def _env(**values: str) -> Iterator[None]:
+    """Set environment variables that are not set yet, for the block (workers inherit them)."""
+    added = [k for k in values if k not in os.environ]
+    for k in added:
+        os.environ[k] = values[k]
+    try:
+        yield
+    finally:
+        for k in added:
+            os.environ.pop(k, None)
+
+
+class _LocalPools:
+    """``concurrent.futures.ProcessPoolExecutor`` of fresh (spawned) interpreters."""
+
+    can_isolate = True
+
+    def __init__(self, workers: int, mp_context: str, redirect: bool):
+        if (
+            int(os.environ.get("OMPI_COMM_WORLD_SIZE", "1")) > 1
+            or int(os.environ.get("PMI_SIZE", "1")) > 1
+        ):
+            raise ValueError(
+                "the local executor cannot run under mpirun; launch "
+                "'mpirun -n K python -m mpi4py.futures -m dragnet generate ... --executor mpi'"
+            )
+        self.workers = workers
+        self.mp_context = mp_context
+        self.redirect = redirect
+
+    @contextlib.contextmanager
+    def pool(self, n: int):
+        import multiprocessing
+        from concurrent.futures import ProcessPoolExecutor
+
+        from ._worker import init_local
+
+        ctx = multiprocessing.get_context(self.mp_context)
+        with _env(OMP_NUM_THREADS="1", OPENBLAS_NUM_THREADS="1", MKL_NUM_THREADS="1"):
+            ex = ProcessPoolExecutor(
+                n, mp_context=ctx, initializer=init_local, initargs=(os.getpid(), self.redirect)
+            )
+            try:
+                yield ex
+            except BaseException:
+                # interrupted: do not wait for the cases in flight
+                procs = list((getattr(ex, "_processes", None) or {}).values())
+                ex.shutdown(wait=False, cancel_futures=True)
+                for p in procs:
+                    with contextlib.suppress(Exception):
+                        p.terminate()
+                raise
+            else:
+                ex.shutdown(wait=True)
+
+
+class _MPIPools:
+    """``mpi4py.futures.MPIPoolExecutor`` on the worker ranks of ``python -m mpi4py.futures``.
+
+    Only that launch is supported: rank 0 runs the sweep, ranks 1..K-1 solve one case each at
+    a time on COMM_SELF. (MPI_Comm_spawn of workers from a singleton is not used: with too few
+    slots it fails in a background thread of mpi4py and the sweep would wait for ever.)
+    """
+
+    can_isolate = False
+    _LAUNCH = (
+        "launch 'mpirun -n K python -m mpi4py.futures -m dragnet generate ... "
+        "--executor mpi' with K >= 2 (rank 0 runs the sweep, K-1 ranks solve)"
+    )
+
+    def __init__(self, workers: int, redirect: bool):
+        from mpi4py import MPI
+        from mpi4py.futures import _lib
+
+        size = MPI.COMM_WORLD.Get_size()
+        # mpi4py 3.1 and 4.0 keep the pool of ``python -m mpi4py.futures`` in _lib.SharedPool
+        shared = _lib.SharedPool is not None if hasattr(_lib, "SharedPool") else size > 1
+        if not shared:
+            raise ValueError(f"the MPI executor runs under mpi4py.futures only: {self._LAUNCH}")
+        if size < 2:
+            raise ValueError(f"the MPI executor needs worker ranks: {self._LAUNCH}")
+        self.workers = size - 1
+        self.redirect = redirect
+
+    @contextlib.contextmanager
+    def pool(self, n: int):
+        from mpi4py.futures import MPIPoolExecutor
+
+        ex = MPIPoolExecutor()
+        try:
+            yield ex
+        except BaseException:
+            ex.shutdown(wait=False, cancel_futures=True)
+            raise
+        else:
+            ex.shutdown(wait=True)
+
+
+class Sweep:
+    """A resumable sweep writing one record per case into ``out_dir/records``.
+
+    Parameters
+    ----------
+    out_dir : path
+        Dataset folder (created).
+    cases : iterable of GridCase
+        Cases (see :func:`grid_cases`, :func:`random_cases`, :func:`read_cases_csv`); exact
+        repeats are dropped.
+    resolution : str or MeshParams
+        Mesh resolution.
+    workers : int
+        Worker processes of the local executor (the MPI executor uses its worker ranks).
+    clearance : float
+        Placement clearance [m] of every cell.
+    mode : {"cell", "periodic"}
+        Boundary conditions.
+    executor : {"local", "mpi"}
+        ``local``: :class:`concurrent.futures.ProcessPoolExecutor` of ``workers`` spawned
+        interpreters. ``mpi``: :class:`mpi4py.futures.MPIPoolExecutor`, under
+        ``mpirun -n K python -m mpi4py.futures -m dragnet generate ... --executor mpi``.
+        Each case is solved on ``MPI.COMM_SELF`` of its worker either way.
+    retry_failed : bool
+        Also re-run the cases recorded as failed.
+    progress : bool or None
+        tqdm progress bar on stderr; None: when stderr is a terminal.
+    stdout_to_stderr : bool
+        Send the workers' stdout to stderr (``--json`` keeps stdout clean).
+    mp_context : str
+        multiprocessing start method of the local executor. ``spawn`` (default) starts clean
+        interpreters that inherit neither MPI state nor the lock file.
+    stokes_kw : dict, optional
+        Other :class:`dragnet.stokes.StokesParams` fields (``mu``, ``dp``, ``solver``...).
+    """
+
+    def __init__(
+        self,
+        out_dir: str | os.PathLike,
+        cases: Iterable[GridCase],
+        resolution: str | MeshParams = "production",
+        workers: int = 1,
+        clearance: float = 2e-5,
+        mode: str = "cell",
+        executor: str = "local",
+        retry_failed: bool = False,
+        progress: bool | None = None,
+        stdout_to_stderr: bool = False,
+        mp_context: str = "spawn",
+        stokes_kw: dict | None = None,
+    ):
+        if isinstance(resolution, str) and resolution not in RESOLUTIONS:
+            raise ValueError(f"resolution={resolution!r} is not one of {sorted(RESOLUTIONS)}")
+        if executor not in EXECUTORS:
+            raise ValueError(f"executor={executor!r} is not one of {EXECUTORS}")
+        if int(workers) < 1:
+            raise ValueError(f"workers={workers!r} must be >= 1")
+        clearance = float(clearance)
+        if not (math.isfinite(clearance) and clearance >= 0):
+            raise ValueError(f"clearance={clearance!r} must be a finite number >= 0")
+        if mode not in ("cell", "periodic"):
+            raise ValueError(f"mode={mode!r} is not one of ('cell', 'periodic')")
+        self.out_dir = Path(out_dir)
+        self.cases = unique_cases(cases)
+        self.resolution = resolution
+        self.workers = int(workers)
+        self.clearance = clearance
+        self.mode = mode
+        self.executor = executor
+        self.retry_failed = bool(retry_failed)
+        self.progress = progress
+        self.stdout_to_stderr = bool(stdout_to_stderr)
+        self.mp_context = mp_context
+        self.stokes_kw = dict(stokes_kw or {})
+
+    @property
+    def records_dir(self) -> Path:
+        """Folder of the record files."""
+        return self.out_dir / RECORDS_DIR
+
+    # --- settings of the dataset ------------------------------------------------------------
+    def _settings(self) -> dict:
+        return {
+            "resolution": _resolution_name(self.resolution),
+            "clearance": self.clearance,
+            "mode": self.mode,
+            "stokes": self.stokes_kw,
+        }
+
+    def _check_manifest(self) -> None:
+        path = self.out_dir / MANIFEST_NAME
+        mine = self._settings()
+        if path.exists():
+            try:
+                old = json.loads(path.read_text())
+            except (OSError, json.JSONDecodeError) as e:
+                raise ValueError(
+                    f"{path} is unreadable ({e}); remove it to reuse the folder"
+                ) from None
+            theirs = {k: old.get(k) for k in mine}
+            theirs["stokes"] = theirs["stokes"] or {}
+            if theirs != mine:
+                diff = {k: (theirs[k], mine[k]) for k in mine if theirs[k] != mine[k]}
+                raise ValueError(
+                    f"{self.out_dir} holds a dataset with other settings (dataset, this run): "
+                    f"{diff}; use another --out"
+                )
+            mp = mesh_params_dict(self.resolution)
+            if old.get("mesh_params") not in (None, mp):
+                log.warning(
+                    "the mesh settings of resolution %r changed since the dataset was "
+                    "started: %s -> %s",
+                    mine["resolution"],
+                    old.get("mesh_params"),
+                    mp,
+                )
+            return
+        man = dict(
+            mine,
+            mesh_params=mesh_params_dict(self.resolution),
+            created=datetime.now(UTC).isoformat(timespec="seconds"),
+        )
+        from dragnet import __version__
+
+        man["dragnet"] = __version__
+        atomic_write_bytes(path, (json.dumps(man, indent=1, sort_keys=True) + "\n").encode())
+
+    def _clean_temp_files(self) -> None:
+        for p in self.records_dir.glob(".*.tmp"):
+            with contextlib.suppress(OSError):
+                p.unlink()
+                log.info("removed the temporary file %s of an interrupted write", p.name)
+
+    # --- running ------------------------------------------------------------------------------
+    def _classify(self, summary: SweepSummary) -> tuple[list[GridCase], list[float], set[str]]:
+        todo, balance, failed_before = [], [], set()
+        mine = record_settings(self._settings())
+        for case in self.cases:
+            path = self.records_dir / f"{case.case_id}.json"
+            if not path.exists():
+                todo.append(case)
+                continue
+            try:
+                rec = read_record(path)
+            except RecordError as e:
+                log.warning("invalid record, recomputing %s: %s", case.case_id, e)
+                summary.recomputed_corrupt += 1
+                todo.append(case)
+                continue
+            if record_settings(rec) != mine:
+                log.warning(
+                    "record %s has other settings %s; recomputing",
+                    case.case_id,
+                    record_settings(rec),
+                )
+                todo.append(case)
+            elif rec.get("status") == "ok":
+                summary.skipped += 1
+                balance.append(rec.get("balance_error"))
+            elif not self.retry_failed:
+                summary.skipped_failed += 1
+                failed_before.add(case.case_id)
+            else:
+                todo.append(case)
+        return todo, balance, failed_before
+
+    def _task(self, case: GridCase) -> tuple:
+        return (
+            dataclasses.asdict(case),
+            self.resolution,
+            self.clearance,
+            self.mode,
+            self.stokes_kw,
+            self.stdout_to_stderr,
+        )
+
+    def _make_pools(self):
+        if self.executor == "mpi":
+            return _MPIPools(self.workers, self.stdout_to_stderr)
+        return _LocalPools(self.workers, self.mp_context, self.stdout_to_stderr)
+
+    def _drain(self, pools, queue: deque, n: int, on_record: Callable[[dict], None]) -> list:
+        """Run the queued cases on a pool of ``n`` workers; the cases lost if it breaks."""
+        from ._worker import work
+
+        window = max(2 * n, 2)
+        with pools.pool(n) as ex:
+            pending: dict = {}
+            while queue or pending:
+                while queue and len(pending) < window:
+                    case = queue.popleft()
+                    try:
+                        pending[ex.submit(work, self._task(case))] = case
+                    except BrokenExecutor:
+                        return [case, *pending.values(), *queue]
+                done, _ = wait(pending, return_when=FIRST_COMPLETED)
+                broken = False
+                for fut in done:
+                    case = pending.pop(fut)
+                    try:
+                        rec = fut.result()
+                    except BrokenExecutor:
+                        pending[fut] = case
+                        broken = True
+                        continue
+                    except Exception as e:  # noqa: BLE001 - raised by the task itself
+                        tb = "".join(traceback.format_exception(e))
+                        rec = failed_record(
+                            case, self.resolution, self.clearance, self.mode, e, tb=tb
+                        )
+                    on_record(rec)
+                if broken:
+                    # results that made it before the break still count
+                    wait(pending, timeout=60)
+                    lost = []
+                    for fut, case in pending.items():
+                        if fut.done() and not fut.cancelled() and fut.exception() is None:
+                            on_record(fut.result())
+                        else:
+                            lost.append(case)
+                    return lost
+        return []
+
+    def _execute(self, pools, todo: list[GridCase], on_record: Callable[[dict], None]) -> None:
+        n = pools.workers
+        queue = deque(todo)
+        while queue:
+            lost = self._drain(pools, queue, n, on_record)
+            if not lost:
+                break
+            if not pools.can_isolate:
+                raise RuntimeError(f"the MPI worker pool broke with {len(lost)} cases in flight")
+            log.warning(
+                "a worker process died; re-running its %d cases one by one: %s",
+                len(lost),
+                [c.case_id for c in lost],
+            )
+            for case in lost:
+                if self._drain(pools, deque([case]), 1, on_record):
+                    on_record(
+                        failed_record(
+                            case,
+                            self.resolution,
+                            self.clearance,
+                            self.mode,
+                            "WorkerDied: the worker process died while solving this case "
+                            "(crash, out of memory or killed)",
+                        )
+                    )
+
+    def run(self) -> SweepSummary:
+        """Run the sweep (holding the lock) and return its :class:`SweepSummary`."""
+        t0 = time.perf_counter()
+        pools = self._make_pools()  # checks the launch before anything is written
+        self.out_dir.mkdir(parents=True, exist_ok=True)
+        with sweep_lock(self.out_dir), self._logging():
+            self.records_dir.mkdir(exist_ok=True)
+            self._check_manifest()
+            self._clean_temp_files()
+            summary = SweepSummary(
+                out_dir=str(self.out_dir),
+                total=len(self.cases),
+                settings=dict(self._settings(), executor=self.executor, workers=self.workers),
+            )
+            todo, balance, failed_ids = self._classify(summary)
+            summary.settings["workers"] = pools.workers
+            log.info(
+                "sweep started: %d cases, %d to run, %d skipped (ok), %d skipped (failed); "
+                "settings %s, executor %s, %d workers, pid %d",
+                len(self.cases),
+                len(todo),
+                summary.skipped,
+                summary.skipped_failed,
+                self._settings(),
+                self.executor,
+                pools.workers,
+                os.getpid(),
+            )
+            bar = self._bar(len(todo))
+
+            def on_record(rec: dict) -> None:
+                write_record(self.records_dir, rec)
+                if rec["status"] == "ok":
+                    summary.done += 1
+                    balance.append(rec.get("balance_error"))
+                    failed_ids.discard(rec["case_id"])
+                    log.info(
+                        "ok %s: fem_drag %.6g, balance error %.2e, %d cells, %.1f s",
+                        rec["case_id"],
+                        rec["fem_drag"],
+                        rec["balance_error"] or 0.0,
+                        rec["n_cells"] or 0,
+                        rec["wall_time_s"],
+                    )
+                else:
+                    summary.failed += 1
+                    failed_ids.add(rec["case_id"])
+                    log.warning("failed %s: %s", rec["case_id"], rec["error"])
+                if bar is not None:
+                    bar.set_postfix(ok=summary.done, failed=summary.failed, refresh=False)
+                    bar.update(1)
+
+            try:
+                if todo:
+                    self._execute(pools, todo, on_record)
+            except BaseException as e:
+                log.warning(
+                    "sweep interrupted (%s): %d done, %d failed so far",
+                    type(e).__name__,
+                    summary.done,
+                    summary.failed,
+                )
+                raise
+            finally:
+                if bar is not None:
+                    bar.close()
+            summary.balance_error = _quantiles(balance)
+            order = {c.case_id: i for i, c in enumerate(self.cases)}
+            summary.failed_cases = sorted(failed_ids, key=order.get)
+            summary.wall_time_s = time.perf_counter() - t0
+            log.info("sweep finished: %s", summary.format().replace("\n", ";"))
+        return summary
+
+    def _bar(self, total: int):
+        show = self.progress if self.progress is not None else sys.stderr.isatty()
+        if not show or total == 0:
+            return None
+        from tqdm import tqdm
+
+        return tqdm(
+            total=total,
+            desc="generate",
+            unit="case",
+            file=sys.stderr,
+            dynamic_ncols=True,
+            mininterval=0.5 if sys.stderr.isatty() else 10.0,
+            smoothing=0.1,
+        )
+
+    @contextlib.contextmanager
+    def _logging(self) -> Iterator[None]:
+        handler = logging.FileHandler(self.out_dir / LOG_NAME, encoding="utf-8")
+        handler.setFormatter(logging.Formatter("%(asctime)s %(levelname)s %(message)s"))
+        handler.setLevel(logging.INFO)
+        old_level = log.level
+        if log.getEffectiveLevel() > logging.INFO:
+            log.setLevel(logging.INFO)
+        log.addHandler(handler)
+        try:
+            yield
+        finally:
+            log.removeHandler(handler)
+            handler.close()
+            log.setLevel(old_level)

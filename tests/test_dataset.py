@@ -1,0 +1,498 @@
+"""``dragnet generate`` and :mod:`dragnet.dataset`: sources, records, resume, faults, MPI, CSV.
+
+The solves use the coarse mesh and two BCC cells with d = 1–1.2 mm (a few seconds each).
+"""
+
+import csv
+import json
+import math
+import os
+import shutil
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from dragnet.dataset import (
+    COLUMNS,
+    SCHEMA,
+    RecordError,
+    Sweep,
+    SweepLocked,
+    consolidate,
+    random_cases,
+    read_cases_csv,
+    read_dataset_csv,
+    read_record,
+    schema_markdown,
+    sweep_lock,
+    write_cases_csv,
+    write_record,
+)
+from dragnet.unitcells import TABLE51, CellParams, GridCase, UnitCell, case_id
+
+ROOT = Path(__file__).resolve().parents[1]
+RES = "coarse"
+CLEARANCE = 2e-5
+
+
+def _case(packing, d, x, y, z):
+    return GridCase(case_id(packing, d, x, y, z), packing, d, x, y, z)
+
+
+GOOD = [
+    _case("BCC", 0.0012, 0.001, 0.001, 0.005),
+    _case("BCC", 0.001, 0.005, 0.008, 0.001),
+]
+#: overlaps the body-centre sphere: fails when its cell is built
+BAD = _case("BCC", 0.003, 0.005, 0.005, 0.005)
+#: values that depend on nothing but the case and the settings
+PHYSICS = [c for c in COLUMNS if c not in ("wall_time_s", "started", "finished", "worker")]
+
+
+def dragnet_cmd() -> list[str]:
+    exe = Path(sys.executable).with_name("dragnet")
+    if exe.is_file() and os.access(exe, os.X_OK):
+        return [str(exe)]
+    return [sys.executable, "-m", "dragnet"]
+
+
+def _env():
+    return dict(os.environ, OMP_NUM_THREADS="1")
+
+
+def run_cli(*args, timeout=600) -> subprocess.CompletedProcess:
+    return subprocess.run(
+        dragnet_cmd() + ["generate", *map(str, args)],
+        capture_output=True,
+        text=True,
+        timeout=timeout,
+        env=_env(),
+    )
+
+
+def cases_csv(path: Path, cases) -> Path:
+    write_cases_csv(cases, path)
+    return path
+
+
+@pytest.fixture(scope="module")
+def local_sweep(tmp_path_factory):
+    """Two good cases and one bad case, two local workers; consolidated."""
+    out = tmp_path_factory.mktemp("sweep") / "ds"
+    t0 = time.perf_counter()
+    summary = Sweep(
+        out, [*GOOD, BAD], resolution=RES, workers=2, clearance=CLEARANCE, progress=False
+    ).run()
+    elapsed = time.perf_counter() - t0
+    cons = consolidate(out, out / "dataset.csv")
+    return out, summary, cons, elapsed
+
+
+def _records(out: Path) -> dict:
+    return {p.stem: read_record(p) for p in sorted((out / "records").glob("*.json"))}
+
+
+# --- case sources (no meshing) -------------------------------------------------------------
+def test_random_cases_are_valid_reproducible_and_in_range():
+    cases = random_cases(40, "BCC", seed=7, clearance=CLEARANCE)
+    assert len(cases) == 40 and len({c.case_id for c in cases}) == 40
+    assert random_cases(10, "BCC", seed=7, clearance=CLEARANCE) == cases[:10]  # prefix-stable
+    assert random_cases(10, "BCC", seed=8, clearance=CLEARANCE) != cases[:10]
+    spec = TABLE51["BCC"]
+    for c in cases:
+        for k in "dxyz":
+            assert spec[k][0] <= getattr(c, k) <= spec[k][2]
+        assert c.case_id == case_id("BCC", c.d, c.x, c.y, c.z)
+        cell = UnitCell(CellParams("BCC", clearance=CLEARANCE, small=c.params().small))
+        assert cell.placement_violations() == []
+
+
+def test_cases_csv_roundtrip_and_errors(tmp_path):
+    p = cases_csv(tmp_path / "c.csv", [*GOOD, BAD, GOOD[0]])
+    assert read_cases_csv(p) == [*GOOD, BAD]  # repeats dropped, order kept
+    (tmp_path / "named.csv").write_text(
+        "packing,d,x,y,z,case_id\nccp,1e-3,1e-3,1e-3,4e-3,mine\nSC,1e-3,5e-3,5e-3,5e-3,\n"
+    )
+    a, b = read_cases_csv(tmp_path / "named.csv")
+    assert (a.case_id, a.packing) == ("mine", "FCC")
+    assert b.case_id == case_id("SC", 1e-3, 5e-3, 5e-3, 5e-3)
+    (tmp_path / "bad.csv").write_text("packing,d,x,y\nSC,1,2,3\n")
+    with pytest.raises(ValueError, match="missing column"):
+        read_cases_csv(tmp_path / "bad.csv")
+    (tmp_path / "bad2.csv").write_text("packing,d,x,y,z\nSC,1e-3,5e-3,abc,5e-3\n")
+    with pytest.raises(ValueError, match="line 2"):
+        read_cases_csv(tmp_path / "bad2.csv")
+    (tmp_path / "bad3.csv").write_text("packing,d,x,y,z,case_id\nSC,1e-3,5e-3,5e-3,5e-3,a/b\n")
+    with pytest.raises(ValueError, match="case_id"):
+        read_cases_csv(tmp_path / "bad3.csv")
+
+
+def test_dataset_import_is_light():
+    code = (
+        "import sys, dragnet.dataset, dragnet.dataset._worker; "
+        "print(','.join(m for m in ('numpy', 'mpi4py', 'petsc4py', 'dolfinx', 'gmsh') "
+        "if m in sys.modules))"
+    )
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)
+    assert r.returncode == 0, r.stderr
+    assert r.stdout.strip() == ""
+
+
+def test_data_readme_has_the_schema_table():
+    text = (ROOT / "data" / "README.md").read_text(encoding="utf-8")
+    assert schema_markdown() in text, "regenerate the table of data/README.md (see its header)"
+    for col in ("fem_drag", "porosity", "dx", "balance_error", "status"):
+        assert f"`{col}`" in text
+
+
+def test_record_checksum_detects_corruption(tmp_path):
+    rec = {c: None for c in COLUMNS}
+    rec.update(case_id="X-1", status="failed", error="boom", d=1e-3)
+    path = write_record(tmp_path, rec)
+    assert read_record(path)["error"] == "boom"
+    assert not list(tmp_path.glob(".*.tmp"))  # atomic write leaves no temp file
+    data = json.loads(path.read_text())
+    data["d"] = 2e-3  # an edit without a new checksum
+    path.write_text(json.dumps(data))
+    with pytest.raises(RecordError, match="checksum"):
+        read_record(path)
+    path.write_bytes(path.read_bytes()[:40])
+    with pytest.raises(RecordError, match="unreadable"):
+        read_record(path)
+
+
+def test_lock_prevents_a_second_sweep(tmp_path):
+    out = tmp_path / "ds"
+    with sweep_lock(out):
+        with pytest.raises(SweepLocked, match="another sweep"):
+            Sweep(out, GOOD, resolution=RES, progress=False).run()
+        r = run_cli(
+            "--cases",
+            cases_csv(tmp_path / "c.csv", GOOD),
+            "--out",
+            out,
+            "--resolution",
+            RES,
+            timeout=120,
+        )
+        assert r.returncode == 3, r.stderr
+        assert "another sweep" in r.stderr and f"pid {os.getpid()}" in r.stderr
+    with sweep_lock(out):  # released
+        pass
+    assert not (out / "records").exists() or not list((out / "records").iterdir())
+
+
+@pytest.mark.fem
+def test_settings_of_a_dataset_cannot_change(local_sweep):
+    out = local_sweep[0]
+    with pytest.raises(ValueError, match="other settings"):
+        Sweep(out, GOOD, resolution="production", clearance=CLEARANCE, progress=False).run()
+
+
+def test_cli_case_sources_and_bad_input(tmp_path):
+    r = run_cli("--grid", "BCC", "--limit", "0", "--out", tmp_path / "g", "--json")
+    assert r.returncode == 0, r.stderr
+    s = json.loads(r.stdout)
+    assert (s["total"], s["done"], s["complete"]) == (0, 0, True)
+    r = run_cli("--random", "3", "--out", tmp_path / "r")
+    assert r.returncode == 2 and "--packing" in r.stderr
+    r = run_cli("--out", tmp_path / "n")
+    assert r.returncode == 2 and "--grid" in r.stderr
+    r = run_cli("--grid", "SC", "--random", "2", "--out", tmp_path / "n")
+    assert r.returncode == 2  # one source only
+    r = run_cli("--grid", "SC", "--out", tmp_path / "m", "--executor", "mpi")
+    assert r.returncode == 2 and "mpi4py.futures" in r.stderr  # not launched under mpirun
+    assert not (tmp_path / "m").exists()
+
+
+def test_script_wrapper_help():
+    r = subprocess.run(
+        [sys.executable, str(ROOT / "scripts" / "generate_dataset.py"), "--help"],
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
+    assert r.returncode == 0, r.stderr
+    assert "--retry-failed" in r.stdout and "--executor" in r.stdout
+
+
+# --- sweeps --------------------------------------------------------------------------------
+@pytest.mark.fem
+def test_local_sweep_and_consolidation(local_sweep):
+    out, s, cons, elapsed = local_sweep
+    print(f"local sweep of 3 cases (2 workers): {elapsed:.1f} s")
+    assert (s.total, s.done, s.failed, s.skipped) == (3, 2, 1, 0)
+    assert s.failed_cases == [BAD.case_id] and not s.complete
+    assert s.balance_error["n"] == 2 and 0 <= s.balance_error["max"] < 0.05
+    recs = _records(out)
+    assert set(recs) == {c.case_id for c in [*GOOD, BAD]}
+    bad = recs[BAD.case_id]
+    assert bad["status"] == "failed" and "PlacementError" in bad["error"]
+    assert "overlaps large sphere 'body'" in bad["error"] and bad["fem_drag"] is None
+    for c in GOOD:
+        r = recs[c.case_id]
+        assert r["status"] == "ok" and r["error"] == ""
+        assert 0 < r["fem_drag"] < 0.05 and r["fem_fy"] == pytest.approx(r["fem_drag"] * 1e-4)
+        assert r["fem_drag_surface"] == pytest.approx(r["fem_drag"], rel=0.2)
+        assert r["porosity"] < r["porosity_skeleton"]
+        assert r["porosity_mesh"] == pytest.approx(r["porosity"], abs=2e-3)
+        assert r["solver"] and r["n_cells"] > 0 and r["n_dofs"] > r["n_cells"]
+        assert json.loads(r["mesh_params"])["scale"] > 0
+        assert "dolfinx" in json.loads(r["versions"])
+        assert r["resolution"] == RES and r["clearance"] == CLEARANCE and r["mode"] == "cell"
+        feats = UnitCell(c.params(clearance=CLEARANCE)).features()
+        for k, v in feats.items():
+            assert r[k] == v, k
+        assert r["started"] < r["finished"] and r["started"].endswith("+00:00")
+    log = (out / "sweep.log").read_text()
+    assert "sweep started" in log and "sweep finished" in log and BAD.case_id in log
+    assert (cons.rows, cons.ok, cons.failed, cons.invalid) == (3, 2, 1, {})
+
+
+@pytest.mark.fem
+def test_csv_schema(local_sweep):
+    out, _, cons, _ = local_sweep
+    with open(cons.csv, newline="") as f:
+        header = next(csv.reader(f))
+    assert header == list(COLUMNS)
+    required = (
+        "case_id packing d x y z d_over_D porosity dx dy dz cgm_v cgm_s fem_drag fem_fx "
+        "fem_fy fem_fz balance_error n_cells n_dofs iterations wall_time_s status"
+    ).split()
+    assert set(required) <= set(header)
+    rows = read_dataset_csv(cons.csv)
+    assert [r["case_id"] for r in rows] == sorted(r["case_id"] for r in rows)
+    recs = _records(out)
+    for row in rows:
+        assert row["status"] in ("ok", "failed")
+        rec = recs[row["case_id"]]
+        for name, col in SCHEMA.items():
+            v = row[name]
+            if rec["status"] == "ok" or rec[name] is not None:
+                if col.dtype == "float":
+                    assert isinstance(v, float) and (math.isfinite(v)), name
+                elif col.dtype == "int":
+                    assert isinstance(v, int), name
+            # the CSV holds the records' values exactly
+            assert v == (
+                rec[name] if rec[name] is not None else ("" if col.dtype == "str" else None)
+            ), name
+
+
+@pytest.mark.fem
+def test_run_case_of_an_invalid_placement_is_a_failed_record():
+    from dragnet.dataset import run_case
+
+    rec = run_case(BAD, RES, CLEARANCE)
+    assert set(COLUMNS) <= set(rec)
+    assert rec["status"] == "failed" and rec["error"].startswith("PlacementError: small sphere")
+    assert "Traceback" in rec["traceback"] and rec["fem_drag"] is None
+    assert (rec["case_id"], rec["d"], rec["resolution"]) == (BAD.case_id, BAD.d, RES)
+    json.dumps(rec, allow_nan=False)
+    with pytest.raises(ValueError, match="overlaps"):
+        run_case(BAD, RES, CLEARANCE, raise_errors=True)
+
+
+@pytest.mark.fem
+def test_consolidate_only_cli(local_sweep, tmp_path):
+    out, _, cons, _ = local_sweep
+    r = run_cli("--consolidate-only", "--out", out, "--csv", tmp_path / "sub" / "x.csv", "--json")
+    assert r.returncode == 0, r.stderr
+    assert json.loads(r.stdout)["rows"] == 3
+    assert (tmp_path / "sub" / "x.csv").read_bytes() == Path(cons.csv).read_bytes()
+
+
+@pytest.mark.fem
+def test_rerun_skips_everything(local_sweep, tmp_path):
+    out = local_sweep[0]
+    before = {p.name: p.stat().st_mtime_ns for p in (out / "records").iterdir()}
+    t0 = time.perf_counter()
+    s = Sweep(
+        out, [*GOOD, BAD], resolution=RES, workers=2, clearance=CLEARANCE, progress=False
+    ).run()
+    assert time.perf_counter() - t0 < 10
+    assert (s.done, s.failed, s.skipped, s.skipped_failed) == (0, 0, 2, 1)
+    assert s.failed_cases == [BAD.case_id]
+    assert {p.name: p.stat().st_mtime_ns for p in (out / "records").iterdir()} == before
+
+
+@pytest.mark.fem
+def test_corrupt_record_is_detected_and_recomputed(local_sweep, tmp_path):
+    out = tmp_path / "ds"
+    shutil.copytree(local_sweep[0], out)
+    old = _records(out)
+    victim = out / "records" / f"{GOOD[1].case_id}.json"
+    victim.write_bytes(victim.read_bytes()[: victim.stat().st_size // 2])  # truncated write
+    (out / "records" / f".{victim.name}.abc.tmp").write_text("{")  # an interrupted write
+    with pytest.raises(RecordError):
+        read_record(victim)
+    cons = consolidate(out, out / "partial.csv")
+    assert cons.rows == 2 and list(cons.invalid) == [victim.name]  # never read as data
+    s = Sweep(out, [*GOOD, BAD], resolution=RES, clearance=CLEARANCE, progress=False).run()
+    assert (s.done, s.skipped, s.skipped_failed, s.recomputed_corrupt) == (1, 1, 1, 1)
+    new = read_record(victim)
+    assert {k: new[k] for k in PHYSICS} == {k: old[victim.stem][k] for k in PHYSICS}
+    assert not list((out / "records").glob(".*.tmp"))
+    assert "invalid record" in (out / "sweep.log").read_text()
+
+
+@pytest.mark.fem
+def test_failed_case_is_recorded_and_retry_failed_reruns_it(local_sweep, tmp_path):
+    out = tmp_path / "ds"
+    shutil.copytree(local_sweep[0], out)
+    # pretend GOOD[0] failed in an earlier run (e.g. a transient crash)
+    path = out / "records" / f"{GOOD[0].case_id}.json"
+    rec = read_record(path)
+    rec.update(status="failed", error="RuntimeError: injected", fem_drag=None)
+    write_record(out / "records", rec)
+    csv_in = cases_csv(tmp_path / "c.csv", [*GOOD, BAD])
+    r = run_cli("--cases", csv_in, "--out", out, "--resolution", RES, "--json")
+    assert r.returncode == 1, r.stderr  # some cases failed
+    s = json.loads(r.stdout)
+    assert (s["done"], s["failed"], s["skipped"], s["skipped_failed"]) == (0, 0, 1, 2)
+    assert read_record(path)["error"] == "RuntimeError: injected"  # not re-run
+    r = run_cli(
+        "--cases",
+        csv_in,
+        "--out",
+        out,
+        "--resolution",
+        RES,
+        "--retry-failed",
+        "--json",
+        "--csv",
+        tmp_path / "all.csv",
+    )
+    assert r.returncode == 1, r.stderr
+    s = json.loads(r.stdout)
+    assert (s["done"], s["failed"], s["skipped"], s["skipped_failed"]) == (1, 1, 1, 0)
+    assert s["failed_cases"] == [BAD.case_id]
+    again = read_record(path)
+    assert again["status"] == "ok"
+    assert again["fem_drag"] == _records(local_sweep[0])[GOOD[0].case_id]["fem_drag"]
+    bad = read_record(out / "records" / f"{BAD.case_id}.json")
+    assert bad["started"] > _records(local_sweep[0])[BAD.case_id]["started"]  # re-run
+    rows = read_dataset_csv(tmp_path / "all.csv")
+    assert [r["status"] for r in rows] == ["ok", "ok", "failed"]
+
+
+def _alive_in_group(pgid: int) -> list[int]:
+    """Processes of a process group that are alive (not zombies), from /proc."""
+    out = []
+    for d in Path("/proc").iterdir():
+        if not d.name.isdigit():
+            continue
+        try:
+            fields = (d / "stat").read_text().rsplit(")", 1)[1].split()
+        except (OSError, IndexError):
+            continue
+        if int(fields[2]) == pgid and fields[0] != "Z":
+            out.append(int(d.name))
+    return out
+
+
+@pytest.mark.fem
+def test_worker_crash_and_task_error_are_recorded(tmp_path, monkeypatch):
+    from dragnet.dataset._worker import FAULT_ENV
+
+    out = tmp_path / "ds"
+    monkeypatch.setenv(FAULT_ENV, f"crash:{GOOD[1].case_id}")
+    # the crash comes first: the next case is queued in the pool when it breaks
+    s = Sweep(
+        out, [GOOD[1], GOOD[0], BAD], resolution=RES, workers=1, clearance=CLEARANCE, progress=False
+    ).run()
+    assert (s.done, s.failed) == (1, 2)
+    recs = _records(out)
+    assert "WorkerDied" in recs[GOOD[1].case_id]["error"]
+    assert recs[GOOD[0].case_id]["status"] == "ok"  # lost with the pool, then re-run alone
+    log = (out / "sweep.log").read_text()
+    assert "a worker process died" in log and GOOD[0].case_id in log.split("died")[1]
+    monkeypatch.setenv(FAULT_ENV, f"raise:{GOOD[1].case_id}")
+    s = Sweep(
+        out, [BAD, *GOOD], resolution=RES, clearance=CLEARANCE, retry_failed=True, progress=False
+    ).run()
+    assert (s.done, s.failed, s.skipped) == (0, 2, 1)
+    assert "injected failure" in read_record(out / "records" / f"{GOOD[1].case_id}.json")["error"]
+
+
+@pytest.mark.fem
+def test_kill9_then_resume_gives_a_complete_csv(tmp_path):
+    out = tmp_path / "ds"
+    csv_in = cases_csv(tmp_path / "c.csv", GOOD)
+    args = ["--cases", csv_in, "--out", out, "--resolution", RES, "--workers", "1"]
+    p = subprocess.Popen(
+        dragnet_cmd() + ["generate", *map(str, args)],
+        env=_env(),
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+        start_new_session=True,
+    )
+    try:
+        deadline = time.monotonic() + 300
+        while not list(out.glob("records/*.json")):
+            assert p.poll() is None, "the sweep ended before it could be killed"
+            assert time.monotonic() < deadline, "no record after 300 s"
+            time.sleep(0.2)
+        p.send_signal(signal.SIGKILL)
+        p.wait(timeout=30)
+        # the worker dies with the sweep (PR_SET_PDEATHSIG): no orphan keeps solving
+        deadline = time.monotonic() + 20
+        while _alive_in_group(p.pid):
+            assert time.monotonic() < deadline, f"orphans: {_alive_in_group(p.pid)}"
+            time.sleep(0.2)
+        n_before = len(list((out / "records").glob("*.json")))
+        assert n_before in (1, 2)
+        r = run_cli(*args, "--json", "--csv", tmp_path / "out.csv")
+        assert r.returncode == 0, r.stderr
+        s = json.loads(r.stdout)
+        assert s["skipped"] == n_before and s["done"] == 2 - n_before and s["complete"]
+        rows = read_dataset_csv(tmp_path / "out.csv")
+        assert sorted(r["case_id"] for r in rows) == sorted(c.case_id for c in GOOD)
+        assert all(r["status"] == "ok" for r in rows)
+    finally:
+        if p.poll() is None:
+            p.kill()
+        try:
+            os.killpg(p.pid, signal.SIGKILL)
+        except ProcessLookupError:
+            pass
+
+
+@pytest.mark.fem
+@pytest.mark.mpi
+def test_mpi_executor_matches_local(local_sweep, tmp_path, mpirun):
+    out = tmp_path / "ds"
+    csv_in = cases_csv(tmp_path / "c.csv", GOOD)
+    r = mpirun(
+        3,
+        [
+            "-m",
+            "mpi4py.futures",
+            "-m",
+            "dragnet",
+            "generate",
+            "--cases",
+            str(csv_in),
+            "--out",
+            str(out),
+            "--resolution",
+            RES,
+            "--executor",
+            "mpi",
+            "--json",
+            "--csv",
+            str(tmp_path / "mpi.csv"),
+        ],
+        timeout=600,
+    )
+    assert r.returncode == 0, r.stderr[-3000:]
+    s = json.loads(r.stdout)
+    assert s["done"] == 2 and s["settings"]["workers"] == 2 and s["complete"]
+    mpi, local = _records(out), _records(local_sweep[0])
+    for c in GOOD:
+        assert {k: mpi[c.case_id][k] for k in PHYSICS} == {k: local[c.case_id][k] for k in PHYSICS}
+    assert len(read_dataset_csv(tmp_path / "mpi.csv")) == 2
