@@ -33,6 +33,7 @@ __all__ = [
     "jacrev_vmap",
     "mpc_backsubstitution",
     "eval_points",
+    "mpi4py_futures_shared_pool",
     "form_kwargs",
 ]
 
@@ -159,6 +160,24 @@ def eval_points(u, points: np.ndarray) -> np.ndarray:
         if len(c):
             out[i] = u.eval(pts[i], c[:1])
     return out
+
+
+def mpi4py_futures_shared_pool() -> bool | None:
+    """Whether this process runs under ``python -m mpi4py.futures`` (None if unknown).
+
+    mpi4py keeps that pool in a private module: ``futures._lib`` (3.1, Debian 12) or
+    ``futures._core`` (4.0, Debian 13).
+    """
+    import importlib
+
+    for name in ("mpi4py.futures._core", "mpi4py.futures._lib"):
+        try:
+            mod = importlib.import_module(name)
+        except ImportError:
+            continue
+        if hasattr(mod, "SharedPool"):
+            return mod.SharedPool is not None
+    return None
 
 
 def mpc_backsubstitution(mpc, u) -> None:

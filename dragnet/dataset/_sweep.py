@@ -276,11 +276,13 @@ class _MPIPools:
 
     def __init__(self, workers: int, redirect: bool):
         from mpi4py import MPI
-        from mpi4py.futures import _lib
+
+        from dragnet._compat import mpi4py_futures_shared_pool
 
         size = MPI.COMM_WORLD.Get_size()
-        # mpi4py 3.1 and 4.0 keep the pool of ``python -m mpi4py.futures`` in _lib.SharedPool
-        shared = _lib.SharedPool is not None if hasattr(_lib, "SharedPool") else size > 1
+        shared = mpi4py_futures_shared_pool()
+        if shared is None:  # unknown mpi4py layout: trust the rank count
+            shared = size > 1
         if not shared:
             raise ValueError(f"the MPI executor runs under mpi4py.futures only: {self._LAUNCH}")
         if size < 2:
