@@ -35,7 +35,7 @@ import numpy as np
 
 from dragnet.unitcells import RESOLUTIONS, CellMesh, MeshParams, UnitCell, mesh_cell
 
-from ._conventions import force_from_residual, stress, traction_on_solid
+from ._conventions import force_from_residual, traction_on_solid
 from ._results import SolverInfo, SphereForce, StokesParams, StokesResult, Timings
 
 __all__ = ["solve", "solve_mesh"]
@@ -483,6 +483,3 @@ def _solve_linear(a_form, L_form, a_ufl, bcs, V, Q, mu, dx, kind, params, mpcs):
     info = SolverInfo(kind, desc, int(its), float(rel), int(reason))
     ksp.destroy()
     return uh, ph, info, t_asm, t_solve
-
-
-_ = stress  # re-exported convention used by callers
