@@ -61,8 +61,19 @@ def register(subparsers) -> argparse.ArgumentParser:
         help="solve nothing: write the CSV (--csv, default OUT/dataset.csv) from "
         "the records of OUT",
     )
-    src.add_argument("--packing", choices=("SC", "BCC", "FCC"), help="packing of --random")
+    src.add_argument(
+        "--packing",
+        choices=("SC", "BCC", "FCC", "all"),
+        help="packing of --random; 'all' splits N evenly over SC, BCC and FCC "
+        "(seeds SEED, SEED+1, SEED+2)",
+    )
     src.add_argument("--seed", type=int, default=0, help="seed of --random")
+    src.add_argument(
+        "--shuffle",
+        action="store_true",
+        help="run the cases in a seeded random order (--seed), so that a partial sweep "
+        "covers the whole range; records and results do not depend on the order",
+    )
     src.add_argument("--limit", type=int, metavar="N", help="only the first N cases (demos, tests)")
     g = p.add_argument_group("sweep")
     g.add_argument("--out", required=True, metavar="DIR", help="dataset folder")
@@ -119,7 +130,17 @@ def _cases(args):
     elif args.random is not None:
         if not args.packing:
             raise ValueError("--random needs --packing SC|BCC|FCC")
-        cases = random_cases(args.random, args.packing, seed=args.seed, clearance=args.clearance)
+        if args.packing == "all":
+            if args.random < 0:
+                raise ValueError(f"--random={args.random} must be >= 0")
+            cases = []
+            for i, pk in enumerate(("SC", "BCC", "FCC")):
+                n_i = args.random // 3 + (1 if i < args.random % 3 else 0)
+                cases += random_cases(n_i, pk, seed=args.seed + i, clearance=args.clearance)
+        else:
+            cases = random_cases(
+                args.random, args.packing, seed=args.seed, clearance=args.clearance
+            )
     elif args.cases:
         cases = read_cases_csv(args.cases)
     else:
@@ -127,6 +148,11 @@ def _cases(args):
             "give the cases: --grid, --random N --packing P, --cases FILE.csv "
             "(or --consolidate-only)"
         )
+    if args.shuffle:
+        import numpy as np
+
+        order = np.random.default_rng(args.seed).permutation(len(cases))
+        cases = [cases[i] for i in order]
     if args.limit is not None:
         if args.limit < 0:
             raise ValueError(f"--limit={args.limit} must be >= 0")

@@ -33,7 +33,7 @@ import time
 
 import numpy as np
 
-from dragnet.unitcells import RESOLUTIONS, CellMesh, MeshParams, UnitCell, mesh_cell
+from dragnet.unitcells import RESOLUTIONS, CellMesh, CellParams, MeshParams, UnitCell, mesh_cell
 
 from ._conventions import force_from_residual, traction_on_solid
 from ._results import SolverInfo, SphereForce, StokesParams, StokesResult, Timings
@@ -53,8 +53,8 @@ def solve(
 
     Parameters
     ----------
-    cell : UnitCell
-        Geometry (with or without small sphere).
+    cell : UnitCell or CellParams
+        Geometry (with or without small sphere); parameters are validated into a cell.
     resolution : MeshParams or str
         Mesh settings or a name of :data:`dragnet.unitcells.RESOLUTIONS`.
     params : StokesParams, optional
@@ -67,6 +67,10 @@ def solve(
     StokesResult
     """
     params = params or StokesParams()
+    if isinstance(cell, CellParams):
+        cell = UnitCell(cell)
+    if not isinstance(cell, UnitCell):
+        raise TypeError(f"cell must be a UnitCell or CellParams, got {type(cell).__name__}")
     if isinstance(resolution, str) and resolution not in RESOLUTIONS:
         raise ValueError(f"resolution={resolution!r} is not one of {sorted(RESOLUTIONS)}")
     t0 = time.perf_counter()
@@ -439,10 +443,15 @@ def _solve_linear(a_form, L_form, a_ufl, bcs, V, Q, mu, dx, kind, params, mpcs):
         ksp.setOperators(A)
         ksp.setType("preonly")
         pc = ksp.getPC()
-        pc.setType("lu")
+        # the block system is symmetric (BCs are applied symmetrically by lifting), so MUMPS
+        # can factor it as LDL^T (sym=2); options prefix dragnet_direct_ for tuning
+        A.setOption(PETSc.Mat.Option.SYMMETRIC, True)
+        pc.setType("cholesky")
         pc.setFactorSolverType("mumps")
+        ksp.setOptionsPrefix("dragnet_direct_")
+        ksp.setFromOptions()
         ksp.solve(b, x)
-        its, desc = 1, "preonly+lu(mumps)"
+        its, desc = 1, "preonly+ldlt(mumps)"
     else:
         ksp = _ksp_minres(comm, A, P, params)
         ksp.solve(b, x)

@@ -106,7 +106,8 @@ def mesh_cell(
                 err = e
         err = comm.bcast(err, root=0)
         if err is not None:
-            raise RuntimeError(f"meshing failed for {cell.params}: {err}") from err
+            what = getattr(cell, "params", cell)
+            raise RuntimeError(f"meshing failed for {what}: {err}") from err
         mesh, ct, ft = model_to_mesh(gmsh.model, comm, 0, gdim=3)
     tags, stats = comm.bcast((tags, stats), root=0)
     log.info("meshed %s: %d cells, %.2f s", cell.packing, stats.n_cells, stats.wall_time_s)
