@@ -1,0 +1,119 @@
+"""The feed-forward network in numpy: activations, forward pass, Nguyen–Widrow initialisation.
+
+Weights follow MATLAB's convention: layer ``k`` has ``W`` of shape ``(n_out, n_in)`` and ``b``
+of shape ``(n_out,)``, and computes ``a_k = f_k(a_{k-1} @ W.T + b)``. The flat parameter vector
+(the one Levenberg–Marquardt works on) is ``[W_1.ravel(), b_1, W_2.ravel(), b_2, ...]`` (row-major
+``W``).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import numpy as np
+
+__all__ = [
+    "ACTIVATIONS",
+    "ACTIVE_RANGE",
+    "Layer",
+    "forward",
+    "n_parameters",
+    "pack",
+    "unpack",
+    "nguyen_widrow",
+]
+
+Layer = tuple[np.ndarray, np.ndarray]
+
+
+def _logistic(z: np.ndarray) -> np.ndarray:
+    # 1/(1+exp(-z)) without overflow for large |z|
+    return 0.5 * (1.0 + np.tanh(0.5 * z))
+
+
+def _linear(z: np.ndarray) -> np.ndarray:
+    return z
+
+
+#: Activation name -> numpy function.
+ACTIVATIONS = {"tanh": np.tanh, "logistic": _logistic, "linear": _linear}
+
+#: Active input range of each activation (MATLAB's ``active`` of tansig/logsig/purelin),
+#: used by the Nguyen–Widrow initialisation.
+ACTIVE_RANGE = {"tanh": (-2.0, 2.0), "logistic": (-4.0, 4.0), "linear": (-1.0, 1.0)}
+
+
+def forward(layers: Sequence[Layer], activations: Sequence[str], x: np.ndarray) -> np.ndarray:
+    """Output of the network for the (already mapped) inputs ``x`` of shape ``(N, n_in)``.
+
+    Returns an array of shape ``(N, n_out)``.
+    """
+    a = np.asarray(x, dtype=np.float64)
+    for (w, b), name in zip(layers, activations, strict=True):
+        a = ACTIVATIONS[name](a @ w.T + b)
+    return a
+
+
+def n_parameters(sizes: Sequence[int]) -> int:
+    """Number of weights and biases of a network with layer sizes ``sizes`` (inputs first)."""
+    return int(sum(o * i + o for i, o in zip(sizes[:-1], sizes[1:], strict=True)))
+
+
+def pack(layers: Sequence[Layer]) -> np.ndarray:
+    """Flat parameter vector of ``layers``."""
+    return np.concatenate([np.concatenate([w.ravel(), b.ravel()]) for w, b in layers])
+
+
+def unpack(theta: np.ndarray, sizes: Sequence[int]) -> list[Layer]:
+    """Layers ``[(W, b), ...]`` from a flat parameter vector (copies)."""
+    theta = np.asarray(theta, dtype=np.float64)
+    if theta.shape != (n_parameters(sizes),):
+        raise ValueError(f"expected {n_parameters(sizes)} parameters, got shape {theta.shape}")
+    out, k = [], 0
+    for i, o in zip(sizes[:-1], sizes[1:], strict=True):
+        w = theta[k : k + o * i].reshape(o, i).copy()
+        k += o * i
+        b = theta[k : k + o].copy()
+        k += o
+        out.append((w, b))
+    return out
+
+
+def nguyen_widrow(
+    sizes: Sequence[int], activations: Sequence[str], rng: np.random.Generator
+) -> list[Layer]:
+    """Nguyen–Widrow initial weights, as MATLAB's ``initnw`` (every layer).
+
+    For a layer of ``s`` neurons and ``r`` inputs ranging in ``[-1, 1]`` (mapped inputs, or the
+    tanh outputs of the previous layer): ``W = 0.7 s^(1/r) * normr(U(-1, 1))``, biases evenly
+    spaced in ``[-0.7 s^(1/r), 0.7 s^(1/r)]`` with the sign of the first weight of the row
+    (0 for a single neuron), then both scaled from ``[-1, 1]`` to the activation's active
+    input range (``[-2, 2]`` for tanh, ``[-4, 4]`` for the logistic function).
+
+    Parameters
+    ----------
+    sizes : sequence of int
+        Layer sizes, inputs first, e.g. ``(7, 20, 20, 1)``.
+    activations : sequence of str
+        Activation of each non-input layer (keys of :data:`ACTIVATIONS`).
+    rng : numpy.random.Generator
+        Source of the random directions (seed it for reproducible weights).
+    """
+    if len(activations) != len(sizes) - 1:
+        raise ValueError(f"{len(sizes) - 1} layers need as many activations, got {activations}")
+    layers = []
+    for r, s, name in zip(sizes[:-1], sizes[1:], activations, strict=True):
+        if name not in ACTIVATIONS:
+            raise ValueError(f"unknown activation {name!r} (one of {', '.join(ACTIVATIONS)})")
+        magw = 0.7 * s ** (1.0 / r)
+        w = rng.uniform(-1.0, 1.0, size=(s, r))
+        norms = np.sqrt(np.sum(w * w, axis=1, keepdims=True))
+        w = magw * w / np.where(norms == 0, 1.0, norms)
+        if s == 1:
+            b = np.zeros(1)
+        else:
+            b = magw * np.linspace(-1.0, 1.0, s) * np.sign(w[:, 0])
+        lo, hi = ACTIVE_RANGE[name]
+        half, mid = 0.5 * (hi - lo), 0.5 * (hi + lo)
+        layers.append((half * w, half * b + mid))
+    return layers
