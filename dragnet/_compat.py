@@ -155,10 +155,14 @@ def eval_points(u, points: np.ndarray) -> np.ndarray:
     cells = geometry.compute_colliding_cells(msh, cand, pts)
     vs = u.function_space.dofmap.index_map_bs
     out = np.full((len(pts), vs), np.nan)
+    first = np.full(len(pts), -1, dtype=np.int32)
     for i in range(len(pts)):
         c = cells.links(i)
         if len(c):
-            out[i] = u.eval(pts[i], c[:1])
+            first[i] = c[0]
+    found = first >= 0
+    if found.any():  # one batched eval: the per-point call costs ~50 us
+        out[found] = np.asarray(u.eval(pts[found], first[found])).reshape(-1, vs)
     return out
 
 

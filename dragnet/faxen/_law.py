@@ -1,0 +1,60 @@
+"""Faxén's law on the undisturbed skeleton flow: a drag estimate for the small sphere."""
+
+from __future__ import annotations
+
+import numpy as np
+
+__all__ = ["faxen_drag"]
+
+
+def faxen_drag(packing, d, centers, L: float = 0.01, field=None) -> np.ndarray:
+    r"""Normalised Faxén drag of small spheres in the skeleton flow of ``packing``.
+
+    .. math::
+
+        \frac{F_y}{\Delta P L^2} = \frac{3 \pi \mu d \,(u_y + \tfrac{d^2}{24} \nabla^2 u_y)}
+        {\Delta P L^2}
+        = \frac{3 \pi d}{L^2} \Big(\hat u_y + \frac{d^2}{24} \widehat{\nabla^2 u}_y\Big)
+
+    (Faxén's first law for a sphere in a Stokes flow; ``u`` is the skeleton flow without the
+    small sphere, evaluated at its centre; Happel & Brenner, *Low Reynolds number
+    hydrodynamics*, eq. 3-2.41). It neglects the walls' reflection of the sphere's
+    disturbance, so it is the small-``d/D``, open-pore limit of the FEM drag; its error grows
+    with ``d`` and near walls.
+
+    Parameters
+    ----------
+    packing : str or array of str
+        SC, BCC or FCC (one, or one per sphere).
+    d : float or array
+        Small-sphere diameters [m].
+    centers : array, shape (N, 3) or (3,)
+        Centres [m] in the unit cell ``[0, L]^3`` (flow along +y).
+    L : float
+        Cell side [m] of the centres; the shipped fields are for ``L = 0.01``, other sizes are
+        scaled geometrically (Stokes flow in similar cells is similar).
+    field : SkeletonField, optional
+        Use this field instead of the shipped one (single packing only).
+
+    Returns
+    -------
+    ndarray, shape (N,)
+        ``F_y / (dP L^2)``.
+    """
+    from ._field import load_field
+
+    c = np.atleast_2d(np.asarray(centers, dtype=float))
+    n = len(c)
+    d = np.broadcast_to(np.asarray(d, dtype=float), (n,))
+    if np.any(~np.isfinite(d)) or np.any(d <= 0):
+        raise ValueError(f"d must be positive and finite, got {d[~(np.isfinite(d) & (d > 0))][:3]}")
+    packs = np.broadcast_to(np.asarray(packing, dtype=object), (n,))
+    out = np.empty(n)
+    for p in np.unique(packs.astype(str)):
+        sel = packs.astype(str) == p
+        f = field if field is not None else load_field(p)
+        s = f.L / L  # geometric scaling to the field's cell
+        u, lap = f.interpolate(c[sel] * s)
+        ds = d[sel] * s
+        out[sel] = 3 * np.pi * ds * (u[:, 1] + ds**2 / 24 * lap[:, 1]) / f.L**2
+    return out
