@@ -262,6 +262,13 @@ class DragModel:
         path = Path(path)
         if not path.is_file():
             raise FileNotFoundError(f"{path}: no such model file")
+        with open(path, "rb") as fh:
+            magic = fh.read(4)
+        if magic != b"PK\x03\x04":
+            raise ModelFileError(
+                f"{path}: not a model file (not an .npz/zip archive; empty, truncated or "
+                "another format)"
+            )
         try:
             with np.load(path, allow_pickle=False) as z:
                 arrays = {k: z[k] for k in z.files}

@@ -26,6 +26,8 @@ COMMANDS = (
     "_convergence",
     "_generate",
     "_demo",
+    "_train",
+    "_evaluate",
 )
 
 #: Exit code of a bad user input (as argparse uses for a bad command line).
