@@ -1,0 +1,490 @@
+"""Bounding-volume descriptors of particles in a DEM assembly: the network's inputs.
+
+Section 5.5 of the study: a box centred on each small particle gives the local porosity, the
+specific surface and the nearest large particle, hence the CGM-V and CGM-S shares that, with the
+size ratio and the offsets, feed the network. This module computes them exactly (closed-form
+sphere ∩ box measures of :mod:`._geometry`), vectorised over all boxes at once.
+
+Conventions
+-----------
+Flow frame
+    Each box is axis-aligned in the *flow frame* of its particle: the rotation ``R`` taking the
+    flow direction ``u`` (that of −∇p) onto +y, the unit cell's flow axis, by the smallest angle
+    (Rodrigues; identity when the flow is along +y, the half-turn about z when it is along −y).
+    For a flow along a coordinate axis the box is therefore axis-aligned in the DEM frame too.
+    Offsets are rotated into that frame, so they compare with a unit cell's ``dx, dy, dz``.
+Box size
+    ``box_size`` is a side in metres (scalar, or one per particle), or a packing name:
+    the side is then ``BOX_FACTORS[packing] × D``, with D the diameter of the nearest large
+    particle (the box's own particle's diameter for large particles), which is the unit-cell
+    side of that Table 5.1 packing: SC ``L = 2 D``, BCC ``L = 2 D / √3``, FCC ``L = √2 D``.
+    The default (``None``) is ``"SC"``: a box of two large diameters.
+Nearest large particle
+    The large particle with the smallest surface gap ``|x − x_j| − R_j`` (for equal large radii,
+    the nearest centre, as in :meth:`dragnet.unitcells.UnitCell.nearest_large`). Ties within
+    1e-10 of the largest large diameter go to the lowest particle index (``UnitCell`` takes the
+    first sphere of its lattice list, so an assembly listed in that order gives its choice).
+Measures
+    Everything inside the box counts by the part inside: porosity ``1 − ΣV / L³``, CGM-V share
+    ``V_i / ΣV``, CGM-S share ``A_i / ΣA``, specific surface ``ΣA / ΣV`` (per unit solid volume;
+    divide by the solid density for the study's S_s in m²/kg), skeleton porosity from the large
+    particles only. Offsets ``dx, dy, dz`` are rescaled to the model's cell side:
+    ``offset × length_scale / L``.
+
+Positions are used as given: no periodic images are added (a periodic DEM cell must pass the
+images of the particles near its boundary).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+from ._geometry import _cut_unit
+
+__all__ = [
+    "BOX_FACTORS",
+    "FEATURE_NAMES",
+    "BoundingVolumes",
+    "bounding_volumes",
+    "box_sides",
+    "flow_frame",
+    "small_mask",
+]
+
+#: Box side / large-sphere diameter of the Table 5.1 unit cells (SPEC §1).
+BOX_FACTORS = {"SC": 2.0, "BCC": 2.0 / math.sqrt(3.0), "FCC": math.sqrt(2.0)}
+#: The study's 7 network inputs, in the order of :meth:`dragnet.unitcells.UnitCell.features`.
+FEATURE_NAMES = ("cgm_v", "cgm_s", "d_over_D", "porosity", "dx", "dy", "dz")
+#: Default cell side [m] of the offsets (the Table 5.1 cells).
+DEFAULT_LENGTH_SCALE = 0.01
+#: Queries per neighbour-search chunk (bounds the pair arrays' memory).
+_QUERY_CHUNK = 16384
+_TIE_RTOL = 1e-10
+
+
+@dataclass(frozen=True, eq=False)
+class BoundingVolumes:
+    """Descriptors of the boxes centred on some particles of an assembly (one row per box).
+
+    Attributes
+    ----------
+    index : numpy.ndarray of int, shape (M,)
+        Particle centred in each box.
+    box_size : numpy.ndarray, shape (M,)
+        Box side L [m].
+    solid_volume, solid_area : numpy.ndarray, shape (M,)
+        Volume [m³] and surface [m²] of all particles inside the box.
+    skeleton_volume : numpy.ndarray, shape (M,)
+        Volume [m³] of the large particles inside the box.
+    own_volume, own_area : numpy.ndarray, shape (M,)
+        Volume and surface of the centred particle inside its box.
+    nearest : numpy.ndarray of int, shape (M,)
+        Nearest large particle, -1 if there is none (or if it was not asked for).
+    offset : numpy.ndarray, shape (M, 3)
+        Centre of the particle minus centre of the nearest large one, in the flow frame [m]
+        (NaN without a nearest large particle).
+    d_over_D : numpy.ndarray, shape (M,)
+        Diameter ratio to the nearest large particle (NaN without one).
+    rotation : numpy.ndarray, shape (M, 3, 3)
+        Rotation from the DEM frame to each box's flow frame.
+    length_scale : float
+        Cell side [m] the scaled offsets ``dx, dy, dz`` refer to.
+    """
+
+    index: np.ndarray
+    box_size: np.ndarray
+    solid_volume: np.ndarray
+    solid_area: np.ndarray
+    skeleton_volume: np.ndarray
+    own_volume: np.ndarray
+    own_area: np.ndarray
+    nearest: np.ndarray
+    offset: np.ndarray
+    d_over_D: np.ndarray
+    rotation: np.ndarray
+    length_scale: float = DEFAULT_LENGTH_SCALE
+
+    def __len__(self) -> int:
+        return len(self.index)
+
+    @property
+    def porosity(self) -> np.ndarray:
+        """Porosity of the box, all particles counted: ``1 − ΣV / L³``."""
+        return 1.0 - self.solid_volume / self.box_size**3
+
+    @property
+    def porosity_skeleton(self) -> np.ndarray:
+        """Porosity of the box counting only the large particles."""
+        return 1.0 - self.skeleton_volume / self.box_size**3
+
+    @property
+    def specific_surface(self) -> np.ndarray:
+        """Surface per unit solid volume in the box, ``ΣA / ΣV`` [1/m]."""
+        return self.solid_area / self.solid_volume
+
+    @property
+    def cgm_v(self) -> np.ndarray:
+        """CGM-V share of the centred particle: ``V_i / ΣV`` (eq. 5.8)."""
+        return self.own_volume / self.solid_volume
+
+    @property
+    def cgm_s(self) -> np.ndarray:
+        """CGM-S share of the centred particle: ``A_i / ΣA`` (eq. 5.10)."""
+        return self.own_area / self.solid_area
+
+    @property
+    def scaled_offset(self) -> np.ndarray:
+        """Offsets rescaled to the model's cell side, ``offset × length_scale / L``, (M, 3)."""
+        return self.offset * (self.length_scale / self.box_size)[:, None]
+
+    def features(self) -> dict[str, np.ndarray]:
+        """Every available input by name: the 7 of :data:`FEATURE_NAMES` and a few more."""
+        off = self.scaled_offset
+        return {
+            "cgm_v": self.cgm_v,
+            "cgm_s": self.cgm_s,
+            "d_over_D": self.d_over_D,
+            "porosity": self.porosity,
+            "dx": off[:, 0],
+            "dy": off[:, 1],
+            "dz": off[:, 2],
+            "porosity_skeleton": self.porosity_skeleton,
+        }
+
+    def matrix(self, names=FEATURE_NAMES) -> np.ndarray:
+        """Inputs as an ``(M, len(names))`` array, columns in the order of ``names``."""
+        feats = self.features()
+        missing = [n for n in names if n not in feats]
+        if missing:
+            raise ValueError(
+                f"model feature(s) {missing} cannot be computed from bounding volumes; "
+                f"available: {sorted(feats)}"
+            )
+        out = np.empty((len(self), len(names)))
+        for k, n in enumerate(names):
+            out[:, k] = feats[n]
+        return out
+
+
+# --------------------------------------------------------------------------- inputs
+def _positions_radii(positions, radii) -> tuple[np.ndarray, np.ndarray]:
+    x = np.asarray(positions, dtype=np.float64)
+    r = np.asarray(radii, dtype=np.float64)
+    if x.ndim != 2 or x.shape[1] != 3:
+        raise ValueError(f"positions must have shape (N, 3) in m, got shape {x.shape}")
+    if r.shape != (len(x),):
+        raise ValueError(
+            f"radii must have shape (N,) = ({len(x)},) like positions, got shape {r.shape}"
+        )
+    bad = ~np.isfinite(x)
+    if np.any(bad):
+        i, k = np.argwhere(bad)[0]
+        raise ValueError(
+            f"positions[{i}, {k}] = {float(x[i, k])!r} is not finite; positions must be finite m"
+        )
+    bad = ~(np.isfinite(r) & (r > 0))
+    if np.any(bad):
+        i = int(np.flatnonzero(bad)[0])
+        raise ValueError(f"radii[{i}] = {float(r[i])!r}: radii must be finite and > 0 m")
+    return x, r
+
+
+def small_mask(radii, small=None, small_threshold: float = 0.5) -> np.ndarray:
+    """Which particles are small (get the network's drag).
+
+    Parameters
+    ----------
+    radii : array_like, shape (N,)
+        Radii [m].
+    small : array_like of bool or int, optional
+        Explicit choice: a boolean mask (N,) or the indices of the small particles. Overrides
+        ``small_threshold``.
+    small_threshold : float
+        Relative rule: a particle is small when its radius is below ``small_threshold`` times
+        the largest radius of the assembly, in (0, 1]. The default 0.5 follows the study: above
+        d/D ≈ 0.52 the CGM-S drag already matches the resolved one (Section 5.5).
+    """
+    r = np.asarray(radii, dtype=np.float64)
+    n = len(r)
+    if small is not None:
+        s = np.asarray(small)
+        if s.dtype == bool:
+            if s.shape != (n,):
+                raise ValueError(f"small mask must have shape ({n},), got shape {s.shape}")
+            return s.copy()
+        if not np.issubdtype(s.dtype, np.integer):
+            raise ValueError(f"small must be a boolean mask or integer indices, got {s.dtype}")
+        if s.size and (s.min() < -n or s.max() >= n):
+            raise ValueError(
+                f"small indices must be in [0, {n}), got {int(s.min())}..{int(s.max())}"
+            )
+        out = np.zeros(n, dtype=bool)
+        out[s] = True
+        return out
+    t = float(small_threshold)
+    if not (math.isfinite(t) and 0 < t <= 1):
+        raise ValueError(f"small_threshold={small_threshold!r} must be in (0, 1]")
+    return r < t * r.max() if n else np.zeros(0, dtype=bool)
+
+
+def box_sides(box_size, n: int, index: np.ndarray, ref_diameter: np.ndarray) -> np.ndarray:
+    """Box sides [m] of the particles ``index``.
+
+    ``box_size`` is a packing name (side = ``BOX_FACTORS[name] × ref_diameter``), None (the
+    ``"SC"`` rule), a positive number [m] or an array of N of them.
+    """
+    if box_size is None:
+        box_size = "SC"
+    if isinstance(box_size, str):
+        key = box_size.upper()
+        key = "FCC" if key == "CCP" else key
+        if key not in BOX_FACTORS:
+            raise ValueError(
+                f"box_size={box_size!r} is not a packing name {tuple(BOX_FACTORS)} ('CCP' = FCC) "
+                "nor a side in m"
+            )
+        return BOX_FACTORS[key] * np.asarray(ref_diameter, dtype=np.float64)
+    b = np.asarray(box_size, dtype=np.float64)
+    if b.ndim == 0:
+        b = np.full(len(index), float(b))
+    elif b.shape == (n,):
+        b = b[index]
+    else:
+        raise ValueError(f"box_size must be a scalar or have shape ({n},), got shape {b.shape}")
+    bad = ~(np.isfinite(b) & (b > 0))
+    if np.any(bad):
+        raise ValueError(f"box_size must be finite and > 0 m, got {float(b[bad][0])!r}")
+    return b
+
+
+def flow_frame(direction) -> np.ndarray:
+    """Rotations taking flow directions onto +y by the smallest angle (Rodrigues).
+
+    Parameters
+    ----------
+    direction : array_like, shape (3,) or (M, 3)
+        Flow directions (any length; zero gives the identity).
+
+    Returns
+    -------
+    numpy.ndarray, shape (3, 3) or (M, 3, 3)
+        ``R`` with ``R @ u / |u| = (0, 1, 0)``; identity for ``u`` along +y or zero, the
+        half-turn about z (x → −x, y → −y) for ``u`` along −y.
+    """
+    u = np.asarray(direction, dtype=np.float64)
+    one = u.ndim == 1
+    u = np.atleast_2d(u)
+    norm = np.linalg.norm(u, axis=1)
+    zero = norm == 0
+    u = u / np.where(zero, 1.0, norm)[:, None]
+    u[zero] = (0.0, 1.0, 0.0)
+    # R = I + [v]x + [v]x² / (1 + c), v = u × e_y = (−uz, 0, ux), c = u · e_y; for c < 0,
+    # 1 / (1 + c) = (1 − c) / |v|² keeps full precision near the half-turn
+    vx, vz = -u[:, 2], u[:, 0]
+    c = u[:, 1]
+    v2 = vx * vx + vz * vz
+    K = np.zeros((len(u), 3, 3))
+    K[:, 0, 1], K[:, 1, 0] = -vz, vz
+    K[:, 1, 2], K[:, 2, 1] = -vx, vx
+    anti = (c < 0) & (v2 == 0)
+    f = np.where(c >= 0, 1.0 / (1.0 + np.maximum(c, 0.0)), (1.0 - c) / np.where(v2 > 0, v2, 1.0))
+    R = np.eye(3)[None] + K + (K @ K) * f[:, None, None]
+    R[anti] = np.diag([-1.0, -1.0, 1.0])
+    return R[0] if one else R
+
+
+# --------------------------------------------------------------------------- neighbours
+def _pairs(tree: cKDTree, points: np.ndarray, radius: np.ndarray, p: float):
+    """Candidate pairs (query row, particle) within ``radius`` (per row) in the p-norm."""
+    lists = tree.query_ball_point(points, radius, p=p, return_sorted=False)
+    counts = np.fromiter(map(len, lists), dtype=np.intp, count=len(lists))
+    if counts.sum() == 0:
+        return np.zeros(0, dtype=np.intp), np.zeros(0, dtype=np.intp)
+    j = np.concatenate(lists).astype(np.intp, copy=False)
+    return np.repeat(np.arange(len(points)), counts), j
+
+
+def _nearest_large(x: np.ndarray, r: np.ndarray, large: np.ndarray, query: np.ndarray):
+    """Nearest large particle (smallest surface gap; ties to the lowest index) of ``query``."""
+    large_idx = np.flatnonzero(large)
+    out = np.full(len(query), -1, dtype=np.intp)
+    if len(large_idx) == 0 or len(query) == 0:
+        return out
+    tree = cKDTree(x[large_idx])
+    rl = r[large_idx]
+    rmax = float(rl.max())
+    tol = _TIE_RTOL * 2.0 * rmax
+    todo = np.arange(len(query))
+    k = min(8, len(large_idx))
+    while len(todo):
+        d, j = tree.query(x[query[todo]], k=k)
+        d = d.reshape(len(todo), k)
+        j = j.reshape(len(todo), k)
+        gap = d - rl[j]
+        gmin = gap.min(axis=1)
+        glob = large_idx[j]
+        tied = gap <= gmin[:, None] + tol
+        best = np.where(tied, glob, np.iinfo(np.intp).max).min(axis=1)
+        # a sphere beyond the k-th centre has a gap >= d_k - rmax: settled when that is larger
+        settled = (d[:, -1] - rmax > gmin + tol) | (k >= len(large_idx))
+        out[todo[settled]] = best[settled]
+        todo = todo[~settled]
+        k = min(4 * k, len(large_idx))
+    return out
+
+
+# --------------------------------------------------------------------------- box sums
+def _box_sums(x, r, large, centre, side, R, single: bool):
+    """Sums over the particles in boxes of side ``side`` centred on particles ``centre``.
+
+    ``R`` is (3, 3) if ``single`` (one flow frame for all boxes) else (M, 3, 3).
+    Returns solid volume, solid area, skeleton volume, own volume, own area, each (M,).
+    """
+    m = len(centre)
+    out = np.zeros((5, m))
+    if m == 0:
+        return out
+    rmax = float(r.max())
+    if single:
+        y = x @ R.T
+        tree = cKDTree(y)
+    else:
+        y = x
+        tree = cKDTree(x)
+    for s in range(0, m, _QUERY_CHUNK):
+        rows = np.arange(s, min(s + _QUERY_CHUNK, m))
+        c = centre[rows]
+        h = 0.5 * side[rows]
+        if single:  # boxes aligned with the tree: Chebyshev ball of the box plus a radius
+            qi, j = _pairs(tree, y[c], h + rmax, np.inf)
+            q = y[j] - y[c[qi]]
+        else:  # rotated boxes: Euclidean ball around the box
+            qi, j = _pairs(tree, y[c], math.sqrt(3.0) * h + rmax, 2.0)
+            q = np.einsum("pab,pb->pa", R[rows[qi]], y[j] - y[c[qi]])
+        hp = h[qi]
+        rj = r[j]
+        aq = np.abs(q)
+        keep = np.all(aq < (hp + rj)[:, None], axis=1)
+        qi, j, q, aq, hp, rj = qi[keep], j[keep], q[keep], aq[keep], hp[keep], rj[keep]
+        inside = np.all(aq + rj[:, None] <= hp[:, None], axis=1)
+        vol = np.where(inside, (4.0 / 3.0 * math.pi) * rj**3, 0.0)
+        area = np.where(inside, (4.0 * math.pi) * rj**2, 0.0)
+        cut = np.flatnonzero(~inside)
+        if len(cut):
+            inv = 1.0 / rj[cut]
+            qc = q[cut] * inv[:, None]
+            hc = (hp[cut] * inv)[:, None]
+            for t in range(0, len(cut), 65536):
+                sl = slice(t, t + 65536)
+                v, a = _cut_unit(-hc[sl] - qc[sl], hc[sl] - qc[sl])
+                rr = rj[cut[sl]]
+                vol[cut[sl]] = v * rr**3
+                area[cut[sl]] = a * rr**2
+        n = len(rows)
+        own = j == c[qi]
+        out[0, rows] = np.bincount(qi, vol, n)
+        out[1, rows] = np.bincount(qi, area, n)
+        out[2, rows] = np.bincount(qi, vol * large[j], n)
+        out[3, rows] = np.bincount(qi[own], vol[own], n)
+        out[4, rows] = np.bincount(qi[own], area[own], n)
+    return out
+
+
+def _frames(flow_direction, n: int, index: np.ndarray):
+    u = np.asarray(flow_direction, dtype=np.float64)
+    if u.shape == (3,):
+        u = np.broadcast_to(u, (len(index), 3))
+    elif u.shape == (n, 3):
+        u = u[index]
+    else:
+        raise ValueError(f"flow_direction must have shape (3,) or ({n}, 3), got shape {u.shape}")
+    if not np.all(np.isfinite(u)):
+        raise ValueError("flow_direction must be finite")
+    R = flow_frame(u) if len(u) else np.zeros((0, 3, 3))
+    single = len(R) == 0 or bool(np.all(np.abs(R - R[:1]) <= 1e-14))
+    return R, single
+
+
+def _boxes(x, r, large, idx, flow_direction, box_size, length_scale, nearest=True):
+    """Validated-input core of :func:`bounding_volumes`."""
+    n = len(x)
+    R, single = _frames(flow_direction, n, idx)
+    near = _nearest_large(x, r, large, idx) if nearest else np.full(len(idx), -1, dtype=np.intp)
+    has = near >= 0
+    safe = np.maximum(near, 0)
+    ref_d = np.where(has, 2.0 * r[safe], 2.0 * r[idx])
+    side = box_sides(box_size, n, idx, ref_d)
+    sums = _box_sums(x, r, large, idx, side, R[0] if single and len(R) else R, single)
+    off = np.full((len(idx), 3), np.nan)
+    if np.any(has):
+        off[has] = np.einsum("pab,pb->pa", R[has], x[idx[has]] - x[near[has]])
+    return BoundingVolumes(
+        index=idx,
+        box_size=side,
+        solid_volume=sums[0],
+        solid_area=sums[1],
+        skeleton_volume=sums[2],
+        own_volume=sums[3],
+        own_area=sums[4],
+        nearest=near,
+        offset=off,
+        d_over_D=np.where(has, r[idx] / r[safe], np.nan),
+        rotation=R,
+        length_scale=length_scale,
+    )
+
+
+def bounding_volumes(
+    positions,
+    radii,
+    flow_direction=(0.0, 1.0, 0.0),
+    *,
+    index=None,
+    small=None,
+    small_threshold: float = 0.5,
+    box_size=None,
+    length_scale: float = DEFAULT_LENGTH_SCALE,
+    nearest: bool = True,
+) -> BoundingVolumes:
+    """Bounding-volume descriptors of the small particles of an assembly (the network inputs).
+
+    Parameters
+    ----------
+    positions : array_like, shape (N, 3)
+        Particle centres [m].
+    radii : array_like, shape (N,)
+        Particle radii [m], > 0.
+    flow_direction : array_like, shape (3,) or (N, 3)
+        Direction of the flow, i.e. of −∇p (any length), one for all or one per particle.
+    index : array_like of int, optional
+        Particles to centre boxes on; default: the small ones.
+    small, small_threshold
+        Which particles are small (the others are large); see :func:`small_mask`.
+    box_size : str, float or array_like, optional
+        Box side: packing name ("SC", "BCC", "FCC"; side = factor × diameter of the nearest
+        large particle), a side in m, or one per particle. Default "SC" (two diameters).
+    length_scale : float
+        Cell side [m] the scaled offsets refer to (the model's ``length_scale``).
+    nearest : bool
+        Search the nearest large particle (needed for d/D, the offsets and the packing rule).
+
+    Returns
+    -------
+    BoundingVolumes
+        One row per box, in the order of ``index``.
+    """
+    x, r = _positions_radii(positions, radii)
+    n = len(x)
+    is_small = small_mask(r, small, small_threshold)
+    large = ~is_small
+    idx = np.flatnonzero(is_small) if index is None else np.asarray(index, dtype=np.intp)
+    if idx.ndim != 1 or (idx.size and (idx.min() < 0 or idx.max() >= n)):
+        raise ValueError(f"index must be a 1-D array of particle indices in [0, {n})")
+    ls = float(length_scale)
+    if not (math.isfinite(ls) and ls > 0):
+        raise ValueError(f"length_scale={length_scale!r} must be finite and > 0 m")
+    return _boxes(x, r, large, idx, flow_direction, box_size, ls, nearest)

@@ -1,0 +1,202 @@
+"""Exact volume and surface of a sphere inside an axis-aligned box, vectorised over pairs.
+
+Closed form, no quadrature. For the unit ball and thresholds ``a, b, c >= 0`` let the *corner
+piece* be ``K(a, b, c) = B ∩ {x > a, y > b, z > c}``. The box indicator along one axis is a
+signed sum of one-sided indicators with thresholds >= 0 (the ball is symmetric in every
+coordinate):
+
+- ``lo < 0 < hi``:  ``1{lo<x<hi} = 2·1{x>0} − 1{x>hi} − 1{−x>−lo}``
+- ``0 <= lo``:      ``1{lo<x<hi} = 1{x>lo} − 1{x>hi}``
+- ``hi <= 0``:      ``1{lo<x<hi} = 1{−x>−hi} − 1{−x>−lo}``
+
+(terms whose threshold is >= 1 vanish), so the volume or area of the sphere in the box is a
+signed sum of at most 27 corner pieces, and a sphere cut by one face needs two. The corner
+piece's surface follows from Archimedes' theorem (the area between heights z and z + dz of the
+unit sphere is 2π dz): with ρ(z)² = 1 − z² the arc of the circle at height z in the quadrant
+{x > a, y > b} has angle π/2 − asin(a/ρ) − asin(b/ρ), and
+
+    ∫ asin(a/ρ(z)) dz = z·asin(a/ρ) + a·asin(z/√(1−a²)) − atan(a z / √(1−a²−z²)),
+
+integrated from z = c to z_m = √(1 − a² − b²). Its volume is then given by the divergence
+theorem, ``V = (S − a·F_a − b·F_b − c·F_c) / 3``, with S the spherical part of the boundary and
+``F_a`` the area of the flat face on the plane x = a (a disc ∩ quadrant, also closed form). All
+inverse sines are written as ``atan2`` with the square roots computed directly, which keeps full
+precision up to the tangent cases.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+__all__ = ["sphere_box_area", "sphere_box_volume", "sphere_box_volume_area"]
+
+_HALF_PI = 0.5 * math.pi
+#: Pairs processed at once by the inclusion–exclusion (bounds the 27-term temporaries).
+_CHUNK = 65536
+
+
+def _corner_unit(a: np.ndarray, b: np.ndarray, c: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Volume and surface of the unit ball in ``{x > a, y > b, z > c}``.
+
+    Requires ``a >= b >= c >= 0``, ``a > 0`` and ``a² + b² + c² < 1``.
+    """
+    a2, b2, c2 = a * a, b * b, c * c
+    zm = np.sqrt(np.maximum(1.0 - a2 - b2, 0.0))
+    sac = np.sqrt(np.maximum(1.0 - a2 - c2, 0.0))
+    sbc = np.sqrt(np.maximum(1.0 - b2 - c2, 0.0))
+    t_zb = np.arctan2(zm, b)  # = π/2 − asin(b/√(1−a²)) on the face x = a
+    t_za = np.arctan2(zm, a)
+    t_a_ac = np.arctan2(a, sac)
+    t_c_ac = np.arctan2(c, sac)
+    t_b_bc = np.arctan2(b, sbc)
+    t_c_bc = np.arctan2(c, sbc)
+    # spherical surface S(a, b, c); zm·(atan2(a, b) + atan2(b, a)) = zm·π/2 cancels (a > 0)
+    s = (
+        -_HALF_PI * c
+        - a * t_zb
+        + np.arctan2(a * zm, b)
+        - b * t_za
+        + np.arctan2(b * zm, a)
+        + c * t_a_ac
+        + a * t_c_ac
+        - np.arctan2(a * c, sac)
+        + c * t_b_bc
+        + b * t_c_bc
+        - np.arctan2(b * c, sbc)
+    )
+    # flat faces: disc of radius² 1 − s² in the quadrant beyond the two other thresholds
+    fa = 0.5 * (1.0 - a2) * (t_zb - t_c_ac) - 0.5 * (b * zm + c * sac) + b * c
+    fb = 0.5 * (1.0 - b2) * (t_za - t_c_bc) - 0.5 * (a * zm + c * sbc) + a * c
+    fc = 0.5 * (1.0 - c2) * (_HALF_PI - t_a_ac - t_b_bc) - 0.5 * (a * sac + b * sbc) + a * b
+    vol = (s - a * fa - b * fb - c * fc) / 3.0
+    return vol, s
+
+
+def _corner_terms(t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Volume and area of the unit ball beyond thresholds ``t`` (M, 3), each in [0, 1)."""
+    t = -np.sort(-t, axis=1)  # descending: a >= b >= c
+    a, b, c = t[:, 0], t[:, 1], t[:, 2]
+    vol = np.empty(len(t))
+    area = np.empty(len(t))
+    n0 = a <= 0.0
+    vol[n0] = math.pi / 6.0
+    area[n0] = _HALF_PI
+    one = (~n0) & (b <= 0.0)  # a single plane: a quarter of a cap
+    if np.any(one):
+        x = a[one]
+        vol[one] = math.pi / 12.0 * (1.0 - x) ** 2 * (2.0 + x)
+        area[one] = _HALF_PI * (1.0 - x)
+    many = ~(n0 | one)
+    if np.any(many):
+        vol[many], area[many] = _corner_unit(a[many], b[many], c[many])
+    return vol, area
+
+
+def _cut_unit(lo: np.ndarray, hi: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Volume and area of the unit ball (centre 0) inside boxes ``[lo, hi]`` (P, 3)."""
+    straddle = (lo < 0.0) & (hi > 0.0)
+    neg = (hi <= 0.0) & ~straddle
+    # three one-sided terms per axis: thresholds T and coefficients C, shape (P, 3 axes, 3)
+    t0 = np.where(straddle, 0.0, np.where(neg, -hi, lo))
+    c0 = np.where(straddle, 2.0, 1.0)
+    t1 = np.where(neg, -lo, hi)
+    c1 = np.where(t1 < 1.0, -1.0, 0.0)
+    t2 = -lo
+    c2 = np.where(straddle & (t2 < 1.0), -1.0, 0.0)
+    T = np.stack([t0, t1, t2], axis=2)
+    C = np.stack([c0, c1, c2], axis=2)
+    C = np.where(T < 1.0, C, 0.0)
+    T = np.minimum(T, 1.0)
+    T2 = T * T
+    coef = C[:, 0, :, None, None] * C[:, 1, None, :, None] * C[:, 2, None, None, :]
+    rad2 = T2[:, 0, :, None, None] + T2[:, 1, None, :, None] + T2[:, 2, None, None, :]
+    p, i, j, k = np.nonzero((coef != 0.0) & (rad2 < 1.0))
+    tt = np.stack([T[p, 0, i], T[p, 1, j], T[p, 2, k]], axis=1)
+    w = coef[p, i, j, k]
+    cv, ca = _corner_terms(tt)
+    n = len(lo)
+    return np.bincount(p, w * cv, n), np.bincount(p, w * ca, n)
+
+
+def _prepare(centers, radii, lower, upper):
+    c = np.asarray(centers, dtype=np.float64)
+    r = np.asarray(radii, dtype=np.float64)
+    lo = np.asarray(lower, dtype=np.float64)
+    hi = np.asarray(upper, dtype=np.float64)
+    for name, arr in (("centers", c), ("lower", lo), ("upper", hi)):
+        if arr.ndim == 0 or arr.shape[-1] != 3:
+            raise ValueError(f"{name} must have shape (..., 3) in m, got shape {arr.shape}")
+        if not np.all(np.isfinite(arr)):
+            raise ValueError(f"{name} must be finite, got {arr[~np.isfinite(arr)].ravel()[0]!r}")
+    if not np.all(np.isfinite(r)) or np.any(r <= 0):
+        bad = r[~(np.isfinite(r) & (r > 0))].ravel()[0]
+        raise ValueError(f"radii must be finite and > 0 m, got {float(bad)!r}")
+    if np.any(hi < lo):
+        raise ValueError("upper must be >= lower on every axis (box corners in m)")
+    shape = np.broadcast_shapes(c.shape[:-1], r.shape, lo.shape[:-1], hi.shape[:-1])
+    c = np.broadcast_to(c, shape + (3,)).reshape(-1, 3)
+    r = np.broadcast_to(r, shape).reshape(-1)
+    lo = np.broadcast_to(lo, shape + (3,)).reshape(-1, 3)
+    hi = np.broadcast_to(hi, shape + (3,)).reshape(-1, 3)
+    return shape, c, r, lo, hi
+
+
+def _volume_area(c, r, lo, hi):
+    """Unvalidated core on flat arrays: ``(P, 3)`` centres, ``(P,)`` radii, box corners."""
+    n = len(r)
+    inv = 1.0 / r
+    ulo = (lo - c) * inv[:, None]
+    uhi = (hi - c) * inv[:, None]
+    outside = np.any(ulo >= 1.0, axis=1) | np.any(uhi <= -1.0, axis=1)
+    inside = np.all(ulo <= -1.0, axis=1) & np.all(uhi >= 1.0, axis=1)
+    vol = np.zeros(n)
+    area = np.zeros(n)
+    vol[inside] = 4.0 / 3.0 * math.pi * r[inside] ** 3
+    area[inside] = 4.0 * math.pi * r[inside] ** 2
+    cut = np.flatnonzero(~(outside | inside))
+    for s in range(0, len(cut), _CHUNK):
+        idx = cut[s : s + _CHUNK]
+        v, a = _cut_unit(ulo[idx], uhi[idx])
+        rr = r[idx]
+        vol[idx] = v * rr**3
+        area[idx] = a * rr**2
+    return vol, area
+
+
+def sphere_box_volume_area(centers, radii, lower, upper) -> tuple[np.ndarray, np.ndarray]:
+    """Volume of each sphere inside a box and the area of its surface inside the box.
+
+    Exact closed form (see the module docstring), vectorised over many (sphere, box) pairs;
+    the arguments broadcast against each other.
+
+    Parameters
+    ----------
+    centers : array_like, shape (..., 3)
+        Sphere centres [m].
+    radii : array_like, shape (...)
+        Sphere radii [m], > 0.
+    lower, upper : array_like, shape (..., 3)
+        Opposite corners of the axis-aligned boxes [m], ``upper >= lower``.
+
+    Returns
+    -------
+    volume : numpy.ndarray
+        Volume of the sphere inside the box [m³], broadcast shape.
+    area : numpy.ndarray
+        Area of the sphere's surface inside the box [m²].
+    """
+    shape, c, r, lo, hi = _prepare(centers, radii, lower, upper)
+    vol, area = _volume_area(c, r, lo, hi)
+    return vol.reshape(shape), area.reshape(shape)
+
+
+def sphere_box_volume(centers, radii, lower, upper) -> np.ndarray:
+    """Volume of each sphere inside an axis-aligned box [m³]; see :func:`sphere_box_volume_area`."""
+    return sphere_box_volume_area(centers, radii, lower, upper)[0]
+
+
+def sphere_box_area(centers, radii, lower, upper) -> np.ndarray:
+    """Area of each sphere's surface inside a box [m²]; see :func:`sphere_box_volume_area`."""
+    return sphere_box_volume_area(centers, radii, lower, upper)[1]

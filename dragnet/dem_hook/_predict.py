@@ -1,0 +1,286 @@
+"""``predict_drag``: fluid drag on every particle of a DEM assembly from the drag network.
+
+Small particles get the network's drag from their bounding-volume inputs (:mod:`._features`);
+large ones get the CGM-S drag of their own box. See :func:`predict_drag`.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import time
+from dataclasses import dataclass, field
+from functools import lru_cache
+
+import numpy as np
+
+from ._features import _boxes, _positions_radii, small_mask
+
+__all__ = ["OUT_OF_RANGE_POLICIES", "DragInfo", "default_model", "predict_drag"]
+
+log = logging.getLogger(__name__)
+
+#: What to do with a small particle whose inputs leave the model's training range.
+OUT_OF_RANGE_POLICIES = ("cgm_s", "clip", "raise")
+
+
+@dataclass(frozen=True)
+class DragInfo:
+    """What one :func:`predict_drag` call did.
+
+    Attributes
+    ----------
+    policy : str
+        Out-of-range policy used (``"cgm_s"``, ``"clip"`` or ``"raise"``).
+    n_particles, n_small, n_large : int
+        Particles in all, and the target particles given the network's drag (small) or CGM-S
+        (large).
+    n_out_of_range : int
+        Small particles with at least one input outside the training range (tolerance
+        included); they got CGM-S (``"cgm_s"``) or clipped inputs (``"clip"``).
+    out_of_range : dict of str to int
+        Per input name, the small particles for which it is out of range.
+    n_no_large : int
+        Small particles without a large particle in the assembly (no d/D, no offsets): they get
+        CGM-S under every policy but ``"raise"``; included in ``n_out_of_range``.
+    n_network : int
+        Small particles whose drag came from the network.
+    box_size : tuple of float
+        Smallest and largest box side used [m] (NaN without boxes).
+    timings : dict of str to float
+        Wall-clock seconds: ``features`` (small boxes), ``large`` (large boxes), ``network``,
+        ``total``.
+    """
+
+    policy: str
+    n_particles: int
+    n_small: int
+    n_large: int
+    n_out_of_range: int
+    out_of_range: dict = field(default_factory=dict)
+    n_no_large: int = 0
+    n_network: int = 0
+    box_size: tuple = (math.nan, math.nan)
+    timings: dict = field(default_factory=dict)
+
+
+@lru_cache(maxsize=1)
+def default_model():
+    """The shipped default drag model, ``dragnet.ann.load_model(None)``, loaded once."""
+    from dragnet.ann import load_model
+
+    return load_model(None)
+
+
+def _gradient(pressure_gradient, n: int) -> np.ndarray:
+    g = np.asarray(pressure_gradient, dtype=np.float64)
+    if g.shape == (3,):
+        g = np.broadcast_to(g, (n, 3))
+    elif g.shape != (n, 3):
+        raise ValueError(
+            f"pressure_gradient must have shape (3,) or (N, 3) = ({n}, 3) in Pa/m, "
+            f"got shape {g.shape}"
+        )
+    bad = ~np.isfinite(g)
+    if np.any(bad):
+        i, k = np.argwhere(bad)[0]
+        raise ValueError(
+            f"pressure_gradient[{i}, {k}] = {float(g[i, k])!r} is not finite; "
+            "it must be finite Pa/m"
+        )
+    return g
+
+
+def _targets(targets, n: int) -> np.ndarray:
+    if targets is None:
+        return np.ones(n, dtype=bool)
+    t = np.asarray(targets)
+    if t.dtype == bool:
+        if t.shape != (n,):
+            raise ValueError(f"targets mask must have shape ({n},), got shape {t.shape}")
+        return t
+    if not np.issubdtype(t.dtype, np.integer) or t.ndim != 1:
+        raise ValueError(f"targets must be a boolean mask or 1-D integer indices, got {t.dtype}")
+    if t.size and (t.min() < 0 or t.max() >= n):
+        raise ValueError(f"targets indices must be in [0, {n}), got {int(t.min())}..{int(t.max())}")
+    out = np.zeros(n, dtype=bool)
+    out[t] = True
+    return out
+
+
+def _check_model(model):
+    for attr in ("feature_names", "input_min", "input_max", "length_scale", "predict"):
+        if not hasattr(model, attr):
+            raise ValueError(f"model {model!r} has no attribute {attr!r}")
+    names = tuple(model.feature_names)
+    lo = np.asarray(model.input_min, dtype=np.float64).reshape(-1)
+    hi = np.asarray(model.input_max, dtype=np.float64).reshape(-1)
+    if lo.shape != (len(names),) or hi.shape != (len(names),):
+        raise ValueError("model.input_min / input_max must have one entry per feature name")
+    ls = float(model.length_scale)
+    if not (math.isfinite(ls) and ls > 0):
+        raise ValueError(f"model.length_scale={model.length_scale!r} must be finite and > 0 m")
+    return names, lo, hi, ls
+
+
+def predict_drag(
+    positions,
+    radii,
+    pressure_gradient,
+    *,
+    model=None,
+    small=None,
+    small_threshold: float = 0.5,
+    box_size=None,
+    targets=None,
+    out_of_range: str = "cgm_s",
+    range_tol: float = 1e-3,
+    return_info: bool = False,
+):
+    """Fluid drag [N] on every particle of an assembly, from the drag network.
+
+    Small particles: the network's normalised drag ``f = F / (|∇p| L³)`` (= F / (ΔP L²) of the
+    unit cell, ΔP = |∇p| L), predicted from the inputs of a box of side L centred on the
+    particle (:func:`bounding_volumes`), so ``F = f |∇p| L³``. Large particles: CGM-S on their
+    own box (eq. 5.12 with the box as the REV), ``F = |∇p| L³ A_i / ΣA``, with ``A_i`` the
+    particle's surface and ``ΣA`` all the surface inside its box. Every force points along
+    −∇p, the flow direction (the network predicts only the component along the flow). In
+    Stokes flow the drag at a given pressure gradient does not depend on the viscosity, so
+    there is no μ argument.
+
+    Parameters
+    ----------
+    positions : array_like, shape (N, 3)
+        Particle centres [m].
+    radii : array_like, shape (N,)
+        Particle radii [m], finite and > 0.
+    pressure_gradient : array_like, shape (3,) or (N, 3)
+        Driving pressure gradient ∇p − ρ_w g [Pa/m] (hydrostatic part removed: buoyancy is
+        not drag), one for all particles or one per particle (e.g. from a Darcy model).
+        A zero gradient gives zero force.
+    model : optional
+        Drag model with ``feature_names``, ``input_min``, ``input_max``, ``length_scale`` and
+        ``predict(X) -> (N,)``; default :func:`default_model` (loaded once, then cached).
+    small : array_like of bool or int, optional
+        Explicit small particles (mask or indices); overrides ``small_threshold``.
+    small_threshold : float
+        A particle is small when its radius is below this fraction of the largest radius in
+        the assembly, in (0, 1]; default 0.5 (the study: above d/D ≈ 0.52 CGM-S already agrees
+        with the resolved drag).
+    box_size : str, float or array_like, optional
+        Box side: a packing name ("SC", "BCC", "FCC"/"CCP": side = factor × D of the nearest
+        large particle, the unit-cell side of that packing: 2 D, 2 D/√3, √2 D; for a large
+        particle its own D), a side in m, or one per particle (N,). Default "SC".
+    targets : array_like of bool or int, optional
+        Only these particles (mask or indices) get a force; the others count only as
+        neighbours and get zero (e.g. a fixed skeleton). Default: all.
+    out_of_range : {"cgm_s", "clip", "raise"}
+        Small particles whose inputs leave ``[input_min, input_max]`` (widened by
+        ``range_tol``): fall back to CGM-S of their box, clip the inputs to the range, or
+        raise ValueError.
+    range_tol : float
+        Tolerance, as a fraction of each input's training span, >= 0.
+    return_info : bool
+        Also return a :class:`DragInfo` (it is logged at debug level in any case).
+
+    Returns
+    -------
+    forces : numpy.ndarray, shape (N, 3)
+        Drag on each particle [N].
+    info : DragInfo
+        Only if ``return_info``.
+
+    Raises
+    ------
+    ValueError
+        Bad shapes, NaN/inf, radii <= 0, an unknown policy, or (``"raise"``) inputs out of the
+        training range.
+    """
+    t0 = time.perf_counter()
+    if out_of_range not in OUT_OF_RANGE_POLICIES:
+        raise ValueError(f"out_of_range={out_of_range!r} is not one of {OUT_OF_RANGE_POLICIES}")
+    tol = float(range_tol)
+    if not (math.isfinite(tol) and tol >= 0):
+        raise ValueError(f"range_tol={range_tol!r} must be finite and >= 0")
+    x, r = _positions_radii(positions, radii)
+    n = len(x)
+    g = _gradient(pressure_gradient, n)
+    is_small = small_mask(r, small, small_threshold)
+    large = ~is_small
+    if model is None:
+        model = default_model()
+    names, in_lo, in_hi, length_scale = _check_model(model)
+    gnorm = np.linalg.norm(g, axis=1)
+    flow = -g  # fluid flows down the gradient and drags the particles with it
+    unit = flow / np.where(gnorm > 0, gnorm, 1.0)[:, None]
+    forces = np.zeros((n, 3))
+    timings = {}
+
+    # ---------------------------------------------------------------- small particles
+    t1 = time.perf_counter()
+    want = _targets(targets, n)
+    si = np.flatnonzero(is_small & want)
+    bv = _boxes(x, r, large, si, flow, box_size, length_scale)
+    has, side = bv.nearest >= 0, bv.box_size
+    X = bv.matrix(names)
+    timings["features"] = time.perf_counter() - t1
+
+    pad = tol * (in_hi - in_lo)
+    finite = np.isfinite(X)
+    bad = ~finite | (X < in_lo - pad) | (X > in_hi + pad)
+    bad[~has] = True  # no large particle: d/D and offsets undefined
+    per_feature = {nm: int(c) for nm, c in zip(names, bad.sum(axis=0), strict=True)}
+    row_bad = bad.any(axis=1)
+    if out_of_range == "raise" and np.any(row_bad):
+        i, k = np.argwhere(bad)[0]
+        what = (
+            "has no large particle in the assembly"
+            if not has[i]
+            else f"{names[k]} = {float(X[i, k])!r} outside the training range "
+            f"[{float(in_lo[k])!r}, {float(in_hi[k])!r}] (tolerance {tol} of the span)"
+        )
+        raise ValueError(
+            f"{int(row_bad.sum())} small particle(s) out of the model's range; first: "
+            f"particle {int(si[i])} {what}; per input: "
+            f"{ {k: v for k, v in per_feature.items() if v} }"
+        )
+    if out_of_range == "clip":
+        use_net = has & np.all(finite, axis=1)
+        X = np.clip(X, in_lo, in_hi)
+    else:
+        use_net = ~row_bad
+    t2 = time.perf_counter()
+    f_small = np.array(bv.cgm_s, dtype=np.float64)  # CGM-S fallback
+    if np.any(use_net):
+        pred = np.asarray(model.predict(X[use_net]), dtype=np.float64).reshape(-1)
+        if pred.shape != (int(use_net.sum()),):
+            raise ValueError(f"model.predict returned shape {pred.shape}, expected (N,)")
+        f_small[use_net] = pred
+    timings["network"] = time.perf_counter() - t2
+    forces[si] = (f_small * gnorm[si] * side**3)[:, None] * unit[si]
+
+    # ---------------------------------------------------------------- large particles
+    t3 = time.perf_counter()
+    li = np.flatnonzero(large & want)
+    bl = _boxes(x, r, large, li, flow, box_size, length_scale, nearest=False)
+    side_l = bl.box_size
+    area_l = 4.0 * math.pi * r[li] ** 2
+    forces[li] = (area_l / bl.solid_area * gnorm[li] * side_l**3)[:, None] * unit[li]
+    timings["large"] = time.perf_counter() - t3
+    timings["total"] = time.perf_counter() - t0
+
+    sides = np.concatenate([side, side_l])
+    info = DragInfo(
+        policy=out_of_range,
+        n_particles=n,
+        n_small=len(si),
+        n_large=len(li),
+        n_out_of_range=int(row_bad.sum()),
+        out_of_range=per_feature,
+        n_no_large=int((~has).sum()),
+        n_network=int(use_net.sum()),
+        box_size=(float(sides.min()), float(sides.max())) if len(sides) else (math.nan, math.nan),
+        timings=timings,
+    )
+    log.debug("predict_drag: %s", info)
+    return (forces, info) if return_info else forces
