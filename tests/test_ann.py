@@ -1,0 +1,490 @@
+"""dragnet.ann: Levenberg-Marquardt, Jacobian, early stopping, model files, shipped model."""
+
+import csv
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from dragnet.ann import (
+    BAND_EDGES,
+    DragModel,
+    DragNetRegressor,
+    LMOptions,
+    MinMaxMap,
+    ModelFileError,
+    default_model_path,
+    evaluate_model,
+    levenberg_marquardt,
+    lm_step,
+    load_model,
+    nguyen_widrow,
+    plot_band_errors,
+    plot_parity,
+    plot_training_curve,
+    random_split,
+    read_training_csv,
+    regression_metrics,
+    relative_error_bands,
+    transform_target,
+)
+
+torch = pytest.importorskip("torch")
+
+ROOT = Path(__file__).resolve().parents[1]
+DATA = Path(__file__).resolve().parent / "data"
+TABLE51 = ROOT / "data" / "table51.csv"
+NAMES = ("cgm_v", "cgm_s", "d_over_D", "porosity", "dx", "dy", "dz")
+
+
+def synthetic(n, seed, nf=7):
+    rng = np.random.default_rng(seed)
+    X = rng.uniform(-1.0, 1.0, size=(n, nf))
+    y = 1e-3 * np.exp(1.5 * X[:, 2] + 0.3 * np.sin(2 * X[:, 4]) + 0.1 * X[:, 5] ** 2)
+    return X, y
+
+
+# ---------------------------------------------------------------- import cost
+
+
+def test_import_does_not_import_torch():
+    code = (
+        "import sys, numpy as np, dragnet, dragnet.ann\n"
+        "from dragnet.ann import load_model, DragModel\n"
+        "m = load_model()\n"
+        "m.predict(np.vstack([m.input_min, m.input_max]))\n"
+        "DragModel.load(sys.argv[1])\n"
+        "bad = [k for k in ('torch', 'sklearn', 'matplotlib') if k in sys.modules]\n"
+        "assert not bad, bad\n"
+    )
+    r = subprocess.run(
+        [sys.executable, "-c", code, str(DATA / "ann_golden_model.npz")],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    assert r.returncode == 0, r.stderr
+
+
+# ---------------------------------------------------------------- maps and init
+
+
+def test_minmax_map_roundtrip_and_constant_column():
+    rng = np.random.default_rng(0)
+    X = rng.normal(size=(50, 3)) * [1e-6, 1.0, 0.0] + [0.0, 5.0, 0.32]
+    m = MinMaxMap.fit(X)
+    Y = m.apply(X)
+    assert np.allclose(Y[:, :2].min(axis=0), -1) and np.allclose(Y[:, :2].max(axis=0), 1)
+    assert np.all(Y[:, 2] == 0.0)  # constant column -> middle of the range
+    np.testing.assert_allclose(m.inverse(Y), X, rtol=1e-12, atol=1e-18)
+    t = MinMaxMap.fit(X[:, 1], 0.1, 0.9)
+    assert t.apply(X[:, 1]).min() == pytest.approx(0.1) and t.apply(X[:, 1]).max() == 0.9
+    with pytest.raises(ValueError, match="log"):
+        transform_target("log", [1.0, 0.0])
+
+
+def test_nguyen_widrow_magnitudes_and_seed():
+    sizes, acts = (7, 20, 20, 1), ("tanh", "tanh", "logistic")
+    a = nguyen_widrow(sizes, acts, np.random.default_rng(5))
+    b = nguyen_widrow(sizes, acts, np.random.default_rng(5))
+    for (wa, ba), (wb, bb) in zip(a, b, strict=True):
+        assert np.array_equal(wa, wb) and np.array_equal(ba, bb)
+    # rows of W: 0.7 s^(1/r) scaled to the active range (tanh [-2, 2], logistic [-4, 4])
+    np.testing.assert_allclose(np.linalg.norm(a[0][0], axis=1), 2 * 0.7 * 20 ** (1 / 7))
+    np.testing.assert_allclose(np.linalg.norm(a[1][0], axis=1), 2 * 0.7 * 20 ** (1 / 20))
+    np.testing.assert_allclose(np.linalg.norm(a[2][0], axis=1), 4 * 0.7)
+    assert a[2][1][0] == 0.0
+    np.testing.assert_allclose(
+        np.abs(a[0][1]), 2 * 0.7 * 20 ** (1 / 7) * np.abs(np.linspace(-1, 1, 20))
+    )
+
+
+def test_random_split_like_dividerand():
+    tr, va, te = random_split(2712, (0.7, 0.15, 0.15), np.random.default_rng(0))
+    assert (len(va), len(te), len(tr)) == (407, 407, 2712 - 814)
+    assert np.array_equal(np.sort(np.concatenate([tr, va, te])), np.arange(2712))
+
+
+# ---------------------------------------------------------------- Jacobian
+
+
+def test_jacobian_matches_finite_differences_and_autograd():
+    from dragnet.ann._jacobian import TorchNet, autograd_jacobian
+    from dragnet.ann._network import forward, pack
+
+    sizes, acts = (4, 6, 5, 1), ("tanh", "tanh", "logistic")
+    layers = nguyen_widrow(sizes, acts, np.random.default_rng(1))
+    theta = pack(layers)
+    x = np.random.default_rng(2).uniform(-1, 1, size=(9, 4))
+    net = TorchNet(sizes, acts)
+    th, xt = torch.from_numpy(theta), torch.from_numpy(x)
+    y, jac = net.forward_jacobian(th, xt)
+    np.testing.assert_allclose(y.numpy(), forward(layers, acts, x)[:, 0], rtol=1e-14)
+    h = 1e-6
+    fd = np.empty_like(jac.numpy())
+    for k in range(theta.size):
+        tp, tm = th.clone(), th.clone()
+        tp[k] += h
+        tm[k] -= h
+        fd[:, k] = (net.forward(tp, xt) - net.forward(tm, xt)).numpy() / (2 * h)
+    np.testing.assert_allclose(jac.numpy(), fd, rtol=1e-6, atol=1e-9)
+    np.testing.assert_allclose(jac.numpy(), autograd_jacobian(net, th, xt).numpy(), atol=1e-13)
+
+
+# ---------------------------------------------------------------- Levenberg-Marquardt
+
+
+def test_lm_step_solves_the_damped_normal_equations():
+    rng = np.random.default_rng(3)
+    J, e, mu = rng.normal(size=(40, 6)), rng.normal(size=40), 0.37
+    dx = lm_step(torch.from_numpy(J), torch.from_numpy(e), mu).numpy()
+    q = len(e)
+    np.testing.assert_allclose((J.T @ J / q + mu * np.eye(6)) @ dx, -J.T @ e / q, atol=1e-13)
+    np.testing.assert_allclose(dx, np.linalg.solve(J.T @ J + mu * q * np.eye(6), -J.T @ e))
+
+
+def _exp_problem():
+    rng = np.random.default_rng(4)
+    t = np.linspace(0, 3, 30)
+    y = 2.0 * np.exp(-1.3 * t) + 0.5 + 0.01 * rng.normal(size=t.size)
+    tt, yt = torch.from_numpy(t), torch.from_numpy(y)
+
+    def res(x):
+        return x[0] * torch.exp(x[1] * tt) + x[2] - yt
+
+    def res_jac(x):
+        ex = torch.exp(x[1] * tt)
+        return res(x), torch.stack([ex, x[0] * tt * ex, torch.ones_like(tt)], dim=1)
+
+    def res_np(x):
+        return x[0] * np.exp(x[1] * t) + x[2] - y
+
+    return res, res_jac, res_np
+
+
+def test_lm_converges_to_the_scipy_least_squares_optimum():
+    from scipy.optimize import least_squares
+
+    res, res_jac, res_np = _exp_problem()
+    x0 = np.array([1.0, -0.5, 0.0])
+    out = levenberg_marquardt(res_jac, res, x0, options=LMOptions(min_grad=1e-15, max_epochs=500))
+    ref = least_squares(res_np, x0, method="lm", xtol=1e-15, ftol=1e-15, gtol=1e-15)
+    assert out.stop_reason in ("mu_max", "min_grad")
+    np.testing.assert_allclose(out.x, ref.x, rtol=1e-8)
+    # the error decreased monotonically (a step is accepted only if it lowers the error)
+    assert np.all(np.diff(out.history["train"]) <= 0)
+
+
+def test_lm_rejected_step_raises_mu():
+    res, res_jac, _ = _exp_problem()
+    out = levenberg_marquardt(
+        res_jac, res, np.array([1.0, -0.5, 0.0]), options=LMOptions(min_grad=0.0)
+    )
+    mu = out.history["mu"]
+    # accepted: mu * 0.1, rejected: mu * 10 per retry; ends above mu_max
+    ratios = mu[1:] / mu[:-1]
+    assert np.all(np.isclose(ratios, 0.1) | (ratios > 1))
+    assert out.stop_reason == "mu_max" and mu[-1] > 1e10
+
+
+def test_early_stopping_after_exactly_max_fail_rising_epochs():
+    rng = np.random.default_rng(5)
+    A, b = rng.normal(size=(60, 8)), rng.normal(size=60)
+    At, bt = torch.from_numpy(A), torch.from_numpy(b)
+
+    def res(x):
+        return At @ x - bt
+
+    def res_jac(x):
+        return res(x), At
+
+    seq = [10.0, 9.0, 8.0, 7.0, 6.5, 6.6, 6.7, 6.8, 6.9, 7.0, 7.1, 7.2, 7.3]
+    seen = []
+
+    def val(x):
+        seen.append(x.numpy().copy())
+        return seq[len(seen) - 1]
+
+    # a large initial mu makes every early step small but accepted (linear problem)
+    out = levenberg_marquardt(
+        res_jac, res, np.zeros(8), val_error=val, options=LMOptions(mu=1e8, min_grad=0.0)
+    )
+    assert out.stop_reason == "validation"
+    assert out.best_epoch == 4 and out.epochs == 4 + 6
+    np.testing.assert_array_equal(out.history["val"], seq[: out.epochs + 1])
+    np.testing.assert_array_equal(out.x, seen[4])  # the best weights, not the last
+    assert not np.array_equal(out.x_last, seen[4])
+
+
+def test_estimator_early_stopping_keeps_best_weights():
+    X, y = synthetic(200, 6)
+    y = y * (1 + 0.2 * np.random.default_rng(7).normal(size=y.size))  # noisy: overfits
+    est = DragNetRegressor(hidden_layer_sizes=(8, 8), random_state=1, max_epochs=200).fit(X, y)
+    assert est.stop_reason_ == "validation"
+    h = est.history_
+    assert est.n_epochs_ == est.best_epoch_ + 6 and len(h.epoch) == est.n_epochs_ + 1
+    assert h.val[est.best_epoch_] == np.nanmin(h.val)
+    assert np.all(h.val[est.best_epoch_ + 1 :] >= h.val[est.best_epoch_])
+    # the fitted weights give the best-epoch validation MSE (in drag units for "none")
+    p = est.predict(X[est.val_idx_])
+    np.testing.assert_allclose(
+        np.mean((p - y[est.val_idx_]) ** 2), h.val[est.best_epoch_], rtol=1e-9
+    )
+
+
+# ---------------------------------------------------------------- estimator
+
+
+def test_estimator_sklearn_api_and_seed_reproducibility():
+    from sklearn.base import clone
+    from sklearn.exceptions import NotFittedError
+
+    X, y = synthetic(300, 8)
+    est = DragNetRegressor((8, 8), max_epochs=40, random_state=3, target_transform="log")
+    with pytest.raises(NotFittedError):
+        est.predict(X)
+    assert est.get_params()["max_epochs"] == 40
+    assert est.fit(X, y) is est
+    again = clone(est).fit(X, y)
+    for (w1, b1), (w2, b2) in zip(est.weights_, again.weights_, strict=True):
+        assert np.array_equal(w1, w2) and np.array_equal(b1, b2)
+    assert np.array_equal(est.test_idx_, again.test_idx_)
+    other = clone(est).set_params(random_state=4).fit(X, y)
+    assert not np.array_equal(other.weights_[0][0], est.weights_[0][0])
+    assert est.score(X, y) == pytest.approx(
+        1 - np.sum((y - est.predict(X)) ** 2) / np.sum((y - y.mean()) ** 2)
+    )
+    assert est.score(X[est.test_idx_], y[est.test_idx_]) > 0.9
+    assert est.feature_names_ == tuple(f"x{i}" for i in range(7))
+    assert np.array_equal(est.input_min_, X.min(axis=0))
+
+
+def test_estimator_learns_and_accepts_an_eighth_feature(tmp_path):
+    X, y = synthetic(400, 9, nf=8)
+    names = NAMES + ("faxen",)
+    est = DragNetRegressor((8, 8), max_epochs=100, target_transform="log", feature_names=names)
+    est.fit(X, y)
+    assert est.layer_sizes_ == (8, 8, 8, 1)
+    m = est.to_model(case_ids=[f"c{i}" for i in range(len(y))])
+    assert m.feature_names == names and m.input_min.shape == (8,)
+    m2 = DragModel.load(m.save(tmp_path / "m8.npz"))
+    assert np.array_equal(m2.predict(X), est.predict(X))
+    rel = np.abs(est.predict(X) - y) / y
+    assert np.median(rel[est.test_idx_]) < 0.02
+
+
+# ---------------------------------------------------------------- model files
+
+
+def test_golden_model_predictions():
+    m = DragModel.load(DATA / "ann_golden_model.npz")
+    g = np.load(DATA / "ann_golden.npz")
+    p = m.predict(g["X"])
+    # bit for bit on the machine that wrote the file; across CPUs/numpy builds tanh/BLAS may
+    # differ in the last bits, hence the 1e-13 relative tolerance
+    np.testing.assert_allclose(p, g["y"], rtol=1e-13, atol=0)
+    assert m.feature_names == NAMES and m.layer_sizes == (7, 5, 4, 1)
+    assert m.length_scale == 0.01 and m.target_transform == "log"
+    assert m.predict(g["X"][0]).shape == (1,)
+    with pytest.raises(ValueError, match="shape"):
+        m.predict(g["X"][:, :6])
+
+
+def test_save_load_roundtrip_is_bit_for_bit(tmp_path):
+    m = DragModel.load(DATA / "ann_golden_model.npz")
+    path = m.save(tmp_path / "sub" / "model.npz")
+    m.save(path)  # overwrite: atomic replace, no temporary file left behind
+    assert sorted(p.name for p in path.parent.iterdir()) == ["model.npz"]
+    m2 = DragModel.load(path)
+    X = np.load(DATA / "ann_golden.npz")["X"]
+    assert np.array_equal(m.predict(X), m2.predict(X))
+    a, b = m.to_arrays(), m2.to_arrays()
+    assert a.keys() == b.keys()
+    for k in a:
+        assert np.array_equal(a[k], b[k]), k
+    assert m2.metadata == m.metadata and m2.case_ids == m.case_ids
+
+
+def _write_arrays(path, arrays):
+    with open(path, "wb") as fh:
+        np.savez(fh, **arrays)
+    return path
+
+
+@pytest.mark.parametrize(
+    "mutate, message",
+    [
+        (lambda a: a.update(format_version=np.array(2)), "format version 2 is not supported"),
+        (lambda a: a.pop("W1"), "missing key 'W1'"),
+        (lambda a: a.pop("format"), "not a dragnet.ann.DragModel file"),
+        (lambda a: a.update(W0=a["W0"][:, :3]), "'W0' must be a float array of shape"),
+        (lambda a: a.update(b2=np.array([np.nan])), "'b2' has non-finite values"),
+        (lambda a: a.update(length_scale=np.array(-1.0)), "length_scale"),
+        (lambda a: a.update(metadata=np.array("{not json")), "not valid JSON"),
+        (lambda a: a.update(feature_names=np.array(["a", "b"])), "'feature_names' must be 7"),
+    ],
+)
+def test_bad_model_file_gives_a_clear_error(tmp_path, mutate, message):
+    arrays = DragModel.load(DATA / "ann_golden_model.npz").to_arrays()
+    mutate(arrays)
+    path = _write_arrays(tmp_path / "bad.npz", arrays)
+    with pytest.raises(ModelFileError, match=message) as err:
+        DragModel.load(path)
+    assert str(path) in str(err.value)
+    assert isinstance(err.value, ValueError)
+
+
+def test_corrupt_or_truncated_file_gives_a_clear_error(tmp_path):
+    good = (DATA / "ann_golden_model.npz").read_bytes()
+    cases = {
+        "empty.npz": b"",
+        "text.npz": b"hello, not a model\n",
+        "truncated.npz": good[: len(good) // 2],
+        "flipped.npz": good[:600] + bytes([good[600] ^ 0xFF]) + good[601:],
+    }
+    for name, content in cases.items():
+        path = tmp_path / name
+        path.write_bytes(content)
+        with pytest.raises(ModelFileError) as err:
+            DragModel.load(path)
+        assert str(path) in str(err.value), name
+    with pytest.raises(FileNotFoundError, match="no such model file"):
+        load_model(tmp_path / "missing.npz")
+
+
+# ---------------------------------------------------------------- evaluation
+
+
+def test_metrics_and_bands():
+    from sklearn.metrics import mean_squared_error, r2_score
+
+    rng = np.random.default_rng(10)
+    t = rng.uniform(1e-4, 1e-1, size=200)
+    p = t * (1 + 0.01 * rng.normal(size=200))
+    m = regression_metrics(t, p)
+    assert m.mse == pytest.approx(mean_squared_error(t, p), rel=1e-12)
+    assert m.r2 == pytest.approx(r2_score(t, p), rel=1e-12) and m.rmse == pytest.approx(
+        np.sqrt(m.mse)
+    )
+    dod = np.r_[np.full(100, 0.01), np.full(100, 0.3)]
+    bands = relative_error_bands(t, p, dod)
+    assert [(b.lo, b.hi, b.n) for b in bands] == [(0.0, 0.025, 100), (0.2, 0.4, 100)]
+    rel = np.abs(p - t) / t
+    assert bands[1].median == pytest.approx(np.median(rel[100:]))
+    assert bands[0].max == pytest.approx(rel[:100].max())
+    assert BAND_EDGES[0] == 0 and BAND_EDGES[-1] == 1
+
+
+# ---------------------------------------------------------------- CLI
+
+
+def _dragnet(*args, timeout=300):
+    exe = Path(sys.executable).with_name("dragnet")
+    cmd = [str(exe)] if exe.is_file() else [sys.executable, "-m", "dragnet"]
+    env = dict(os.environ, OMP_NUM_THREADS="1")
+    return subprocess.run(
+        cmd + list(args), capture_output=True, text=True, timeout=timeout, env=env
+    )
+
+
+def _write_csv(path, n, seed):
+    X, y = synthetic(n, seed)
+    cols = ["case_id", "packing", *NAMES, "fem_drag", "L", "status"]
+    with open(path, "w", newline="") as fh:
+        w = csv.writer(fh)
+        w.writerow(cols)
+        for i in range(n):
+            w.writerow([f"S-{seed}-{i:04d}", "SC", *X[i].tolist(), y[i], 0.01, "ok"])
+        w.writerow([f"S-{seed}-failed", "SC", *[""] * 7, "", 0.01, "failed"])
+    return path
+
+
+def test_cli_train_and_evaluate(tmp_path):
+    data = _write_csv(tmp_path / "d.csv", 120, 1)
+    extra = _write_csv(tmp_path / "extra.csv", 30, 2)
+    model = tmp_path / "m.npz"
+    r = _dragnet("train", "--data", str(data), "--out", str(model), "--max-epochs", "5", "--json")
+    assert r.returncode == 0, r.stderr
+    summary = json.loads(r.stdout)
+    assert summary["data"]["n_rows_used"] == 120 and summary["data"]["n_rows_skipped"] == 1
+    assert sum(summary["split"][k]["n"] for k in ("train", "val", "test")) == 120
+    assert r.stderr.count("epoch ") == summary["training"]["epochs"] + 1  # epochs 0..n
+    m = load_model(model)
+    assert m.metadata["data"]["sha256"] and len(m.case_ids) == 120
+    r = _dragnet(
+        "evaluate", "--model", str(model), "--data", str(data), "--extra", str(extra),
+        "--figures", str(tmp_path / "fig"), "--json",
+    )  # fmt: skip
+    assert r.returncode == 0, r.stderr
+    ev = json.loads(r.stdout)
+    assert ev["same_data_as_training"] is True
+    assert {"train", "val", "test", "all", "extra"} <= set(ev["evaluation"]["sets"])
+    for f in ev["figures"]:
+        assert Path(f).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert any(f.endswith("training_curve.png") for f in ev["figures"])
+
+
+@pytest.mark.parametrize(
+    "args, message",
+    [
+        (["train", "--data", "missing.csv", "--out", "m.npz"], "--data='missing.csv': no such"),
+        (["train", "--data", "{csv}", "--out", "m.npz", "--max-epochs", "0"], "[1, 100000]"),
+        (["train", "--data", "{csv}", "--out", "m.npz", "--seed", "-1"], "--seed=-1 must be"),
+        (["evaluate", "--model", "{csv}", "--data", "{csv}"], "not a model file"),
+    ],
+)  # fmt: skip
+def test_cli_bad_input_one_line_exit_2(tmp_path, args, message):
+    data = _write_csv(tmp_path / "d.csv", 20, 1)
+    r = _dragnet(*[a.replace("{csv}", str(data)) for a in args])
+    assert r.returncode == 2, r.stderr
+    lines = r.stderr.strip().splitlines()
+    assert len(lines) == 1 and message in lines[0], r.stderr
+
+
+# ---------------------------------------------------------------- shipped model
+
+
+def test_shipped_model_file_and_provenance():
+    path = default_model_path()
+    assert path.is_file() and path.parent.name == "models"
+    m = load_model()
+    assert m.feature_names == NAMES and m.length_scale == 0.01
+    assert m.layer_sizes == (7, 20, 20, 1) and m.activations == ("tanh", "tanh", "logistic")
+    meta = m.metadata
+    assert meta["data"]["n_rows_used"] == len(m.case_ids)
+    from dragnet.ann._data import case_ids_sha256
+
+    assert meta["data"]["case_ids_sha256"] == case_ids_sha256(m.case_ids)
+
+
+def test_shipped_model_meets_the_targets_on_its_test_split():
+    """R² >= 0.999 on the test split and median relative error <= 2 % in every d/D band."""
+    m = load_model()
+    data = read_training_csv(TABLE51, features=m.feature_names)
+    ev = evaluate_model(m, data)
+    test = ev.sets["test"]
+    assert test.n == int(np.sum(m.split == 2)), "test rows of the model missing from the CSV"
+    r2 = test.metrics["network"].r2
+    bands = test.bands["network"]
+    report = f"test R2 {r2:.5f}, RMSE {test.metrics['network'].rmse:.3e}; " + ", ".join(
+        f"d/D [{b.lo}, {b.hi}) n={b.n} median {100 * b.median:.2f} %" for b in bands
+    )
+    assert r2 >= 0.999, report
+    assert all(b.median <= 0.02 for b in bands), report
+
+
+@pytest.mark.skipif(not TABLE51.is_file(), reason="no data/table51.csv")
+def test_figures_are_written(tmp_path):
+    m = load_model()
+    ev = evaluate_model(m, read_training_csv(TABLE51, features=m.feature_names))
+    files = [
+        plot_parity(ev.sets["all"], tmp_path / "p.png"),
+        plot_band_errors(ev.sets["all"], tmp_path / "b.png"),
+        plot_training_curve(m.history, m.metadata["training"]["best_epoch"], tmp_path / "c.png"),
+    ]
+    for f in files:
+        assert f.stat().st_size > 1000
