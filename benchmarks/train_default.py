@@ -1,6 +1,6 @@
 """Retrain the default drag model shipped in dragnet/ann/models/default.npz.
 
-    .venv/bin/python benchmarks/train_default.py [--data data/table51.csv] [--seeds 0 1 2]
+    .venv/bin/python benchmarks/train_default.py [--data data/table51.csv] [--seeds 0 [1 2 ...]]
         [--target-transform log] [--out dragnet/ann/models/default.npz]
 
 Trains one network per seed (the split and the initial weights follow the seed), keeps the one
@@ -25,7 +25,7 @@ def main(argv=None):
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--data", default="data/table51.csv", help="relative to the repository root")
     p.add_argument("--out", default="dragnet/ann/models/default.npz")
-    p.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
+    p.add_argument("--seeds", type=int, nargs="+", default=[0])
     p.add_argument("--target-transform", choices=("log", "none"), default="log")
     p.add_argument("--max-epochs", type=int, default=1000)
     args = p.parse_args(argv)
