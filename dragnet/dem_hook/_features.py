@@ -43,7 +43,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.spatial import cKDTree
 
-from ._geometry import _cut_unit
+from ._geometry import _cut_centred_unit, _cut_unit, _volume_area
 
 __all__ = [
     "BOX_FACTORS",
@@ -62,7 +62,9 @@ FEATURE_NAMES = ("cgm_v", "cgm_s", "d_over_D", "porosity", "dx", "dy", "dz")
 #: Default cell side [m] of the offsets (the Table 5.1 cells).
 DEFAULT_LENGTH_SCALE = 0.01
 #: Queries per neighbour-search chunk (bounds the pair arrays' memory).
-_QUERY_CHUNK = 16384
+_QUERY_CHUNK = 4096
+#: Cut pairs per closed-form evaluation (keeps the temporaries in cache).
+_GEOM_CHUNK = 32768
 _TIE_RTOL = 1e-10
 
 
@@ -298,6 +300,54 @@ def flow_frame(direction) -> np.ndarray:
 
 
 # --------------------------------------------------------------------------- neighbours
+class _ColumnGrid:
+    """Candidate neighbours in axis-aligned cubes: points binned into columns in (x, y).
+
+    The points are sorted by (column, z), so the candidates of a cube of half-width ``<= w``
+    (the column width) in each of the 3 × 3 columns around it are one contiguous range, found
+    with two ``searchsorted``; no Python objects per pair (much faster than cKDTree's lists).
+    Candidates are a superset: callers filter them exactly.
+    """
+
+    def __init__(self, pts: np.ndarray, w: float):
+        self.lo = pts.min(axis=0) - 1e-12 * max(1.0, float(np.abs(pts).max()))
+        self.w = float(w)
+        ij = np.floor((pts[:, :2] - self.lo[:2]) / self.w).astype(np.int64)
+        self.nx, self.ny = (int(v) + 1 for v in ij.max(axis=0))
+        z = pts[:, 2] - self.lo[2]
+        self.span = float(z.max()) + 2.0 * self.w + 1.0 + 1e-6 * self.w  # > z range + margins
+        key = (ij[:, 0] * self.ny + ij[:, 1]) * self.span + z
+        self.order = np.argsort(key, kind="stable")
+        self.keys = key[self.order]
+
+    def pairs(self, q: np.ndarray, hq: np.ndarray):
+        """(query row, point index) of every point in the column ranges of the cubes."""
+        m = len(q)
+        ij = np.floor((q[:, :2] - self.lo[:2]) / self.w).astype(np.int64)
+        z = q[:, 2] - self.lo[2]
+        zlo = z - hq * (1 + 1e-12)
+        zhi = z + hq * (1 + 1e-12)
+        starts = np.empty((m, 9), dtype=np.int64)
+        ends = np.empty((m, 9), dtype=np.int64)
+        k = 0
+        for dx in (-1, 0, 1):
+            cx = ij[:, 0] + dx
+            okx = (cx >= 0) & (cx < self.nx)
+            for dy in (-1, 0, 1):
+                cy = ij[:, 1] + dy
+                ok = okx & (cy >= 0) & (cy < self.ny)
+                base = (cx * self.ny + cy) * self.span
+                s = np.searchsorted(self.keys, base + zlo, side="left")
+                e = np.searchsorted(self.keys, base + zhi, side="right")
+                starts[:, k] = s
+                ends[:, k] = np.where(ok, e, s)
+                k += 1
+        s, n = starts.ravel(), (ends - starts).ravel()
+        qi = np.repeat(np.repeat(np.arange(m), 9), n)
+        pos = np.arange(len(qi)) + np.repeat(s - (np.cumsum(n) - n), n)
+        return qi, self.order[pos]
+
+
 def _pairs(tree: cKDTree, points: np.ndarray, radius: np.ndarray, p: float):
     """Candidate pairs (query row, particle) within ``radius`` (per row) in the p-norm."""
     lists = tree.query_ball_point(points, radius, p=p, return_sorted=False)
@@ -343,54 +393,72 @@ def _box_sums(x, r, large, centre, side, R, single: bool):
 
     ``R`` is (3, 3) if ``single`` (one flow frame for all boxes) else (M, 3, 3).
     Returns solid volume, solid area, skeleton volume, own volume, own area, each (M,).
+    Large and small particles are searched in separate trees, each with its own radius margin.
     """
     m = len(centre)
     out = np.zeros((5, m))
     if m == 0:
         return out
-    rmax = float(r.max())
-    if single:
-        y = x @ R.T
-        tree = cKDTree(y)
-    else:
-        y = x
-        tree = cKDTree(x)
+    y = x @ R.T if single else x
+    # the centred particle itself, at the centre of its box
+    h_all = 0.5 * side
+    own_v, own_a = _volume_area(
+        np.zeros((m, 3)), r[centre], -h_all[:, None] * np.ones(3), h_all[:, None] * np.ones(3)
+    )
+    out[3], out[4] = own_v, own_a
+    groups = []
+    for sel in (large, ~large):
+        gi = np.flatnonzero(sel)
+        if len(gi):
+            rmax = float(r[gi].max())
+            finder = _ColumnGrid(y[gi], float(h_all.max()) + rmax) if single else cKDTree(y[gi])
+            groups.append((gi, finder, rmax, bool(sel is large)))
+    vol_p = (4.0 / 3.0 * math.pi) * r**3
+    area_p = (4.0 * math.pi) * r**2
+    yx, yy, yz = (np.ascontiguousarray(y[:, k]) for k in range(3))
     for s in range(0, m, _QUERY_CHUNK):
         rows = np.arange(s, min(s + _QUERY_CHUNK, m))
         c = centre[rows]
-        h = 0.5 * side[rows]
-        if single:  # boxes aligned with the tree: Chebyshev ball of the box plus a radius
-            qi, j = _pairs(tree, y[c], h + rmax, np.inf)
-            q = y[j] - y[c[qi]]
-        else:  # rotated boxes: Euclidean ball around the box
-            qi, j = _pairs(tree, y[c], math.sqrt(3.0) * h + rmax, 2.0)
-            q = np.einsum("pab,pb->pa", R[rows[qi]], y[j] - y[c[qi]])
-        hp = h[qi]
-        rj = r[j]
-        aq = np.abs(q)
-        keep = np.all(aq < (hp + rj)[:, None], axis=1)
-        qi, j, q, aq, hp, rj = qi[keep], j[keep], q[keep], aq[keep], hp[keep], rj[keep]
-        inside = np.all(aq + rj[:, None] <= hp[:, None], axis=1)
-        vol = np.where(inside, (4.0 / 3.0 * math.pi) * rj**3, 0.0)
-        area = np.where(inside, (4.0 * math.pi) * rj**2, 0.0)
-        cut = np.flatnonzero(~inside)
-        if len(cut):
-            inv = 1.0 / rj[cut]
-            qc = q[cut] * inv[:, None]
-            hc = (hp[cut] * inv)[:, None]
-            for t in range(0, len(cut), 65536):
-                sl = slice(t, t + 65536)
-                v, a = _cut_unit(-hc[sl] - qc[sl], hc[sl] - qc[sl])
-                rr = rj[cut[sl]]
-                vol[cut[sl]] = v * rr**3
-                area[cut[sl]] = a * rr**2
-        n = len(rows)
-        own = j == c[qi]
-        out[0, rows] = np.bincount(qi, vol, n)
-        out[1, rows] = np.bincount(qi, area, n)
-        out[2, rows] = np.bincount(qi, vol * large[j], n)
-        out[3, rows] = np.bincount(qi[own], vol[own], n)
-        out[4, rows] = np.bincount(qi[own], area[own], n)
+        h = h_all[rows]
+        yc = y[c]
+        nrow = len(rows)
+        for gi, finder, rmax, is_large in groups:
+            if single:  # boxes aligned with the grid: a cube of the box plus a radius
+                qi, jl = finder.pairs(yc, h + rmax)
+                j = gi[jl]
+                ax = np.abs(yx[j] - yc[qi, 0])
+                ay = np.abs(yy[j] - yc[qi, 1])
+                az = np.abs(yz[j] - yc[qi, 2])
+            else:  # rotated boxes: Euclidean ball around the box
+                qi, jl = _pairs(finder, yc, math.sqrt(3.0) * h + rmax, 2.0)
+                j = gi[jl]
+                q = np.abs(np.einsum("pab,pb->pa", R[rows[qi]], y[j] - yc[qi]))
+                ax, ay, az = q[:, 0], q[:, 1], q[:, 2]
+            hp = h[qi]
+            rj = r[j]
+            amax = np.maximum(np.maximum(ax, ay), az)
+            inside = amax + rj <= hp
+            vol = np.where(inside, vol_p[j], 0.0)
+            area = np.where(inside, area_p[j], 0.0)
+            cut = np.flatnonzero((amax < hp + rj) & ~inside)
+            for t in range(0, len(cut), _GEOM_CHUNK):
+                cs = cut[t : t + _GEOM_CHUNK]
+                rc = rj[cs]
+                inv = 1.0 / rc
+                hu = hp[cs] * inv
+                wide = hu >= 1.0
+                if np.all(wide):
+                    v, a = _cut_centred_unit(ax[cs] * inv, ay[cs] * inv, az[cs] * inv, hu)
+                else:  # a ball wider than the box: the general inclusion–exclusion
+                    u = np.stack([ax[cs], ay[cs], az[cs]], axis=1) * inv[:, None]
+                    v, a = _cut_unit(-hu[:, None] - u, hu[:, None] - u)
+                vol[cs] = v * rc**3
+                area[cs] = a * rc**2
+            sv = np.bincount(qi, vol, nrow)
+            out[0, rows] += sv
+            out[1, rows] += np.bincount(qi, area, nrow)
+            if is_large:
+                out[2, rows] += sv
     return out
 
 

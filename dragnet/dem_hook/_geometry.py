@@ -34,7 +34,7 @@ __all__ = ["sphere_box_area", "sphere_box_volume", "sphere_box_volume_area"]
 
 _HALF_PI = 0.5 * math.pi
 #: Pairs processed at once by the inclusion–exclusion (bounds the 27-term temporaries).
-_CHUNK = 65536
+_CHUNK = 32768
 
 
 def _corner_unit(a: np.ndarray, b: np.ndarray, c: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -74,50 +74,117 @@ def _corner_unit(a: np.ndarray, b: np.ndarray, c: np.ndarray) -> tuple[np.ndarra
     return vol, s
 
 
-def _corner_terms(t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Volume and area of the unit ball beyond thresholds ``t`` (M, 3), each in [0, 1)."""
-    t = -np.sort(-t, axis=1)  # descending: a >= b >= c
-    a, b, c = t[:, 0], t[:, 1], t[:, 2]
-    vol = np.empty(len(t))
-    area = np.empty(len(t))
+def _edge_unit(a: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`_corner_unit` for ``c = 0`` (two planes), with 4 instead of 10 arctangents."""
+    zm = np.sqrt(np.maximum(1.0 - a * a - b * b, 0.0))
+    t_zb = np.arctan2(zm, b)
+    t_za = np.arctan2(zm, a)
+    s = -a * t_zb + np.arctan2(a * zm, b) - b * t_za + np.arctan2(b * zm, a)
+    fa = 0.5 * (1.0 - a * a) * t_zb - 0.5 * b * zm
+    fb = 0.5 * (1.0 - b * b) * t_za - 0.5 * a * zm
+    return (s - a * fa - b * fb) / 3.0, s
+
+
+def _corner_terms(t0, t1, t2) -> tuple[np.ndarray, np.ndarray]:
+    """Volume and area of the unit ball beyond thresholds ``t0, t1, t2`` (each in [0, 1))."""
+    a = np.maximum(np.maximum(t0, t1), t2)  # sort descending: a >= b >= c
+    c = np.minimum(np.minimum(t0, t1), t2)
+    b = (t0 + t1 + t2) - a - c
+    vol = np.zeros(len(a))
+    area = np.zeros(len(a))
+    inside = a * a + b * b + c * c < 1.0  # else the piece is empty
     n0 = a <= 0.0
     vol[n0] = math.pi / 6.0
     area[n0] = _HALF_PI
-    one = (~n0) & (b <= 0.0)  # a single plane: a quarter of a cap
-    if np.any(one):
-        x = a[one]
-        vol[one] = math.pi / 12.0 * (1.0 - x) ** 2 * (2.0 + x)
-        area[one] = _HALF_PI * (1.0 - x)
-    many = ~(n0 | one)
-    if np.any(many):
-        vol[many], area[many] = _corner_unit(a[many], b[many], c[many])
+    one = inside & ~n0 & (b <= 0.0)  # a single plane: a quarter of a cap
+    x = a[one]
+    vol[one] = math.pi / 12.0 * (1.0 - x) ** 2 * (2.0 + x)
+    area[one] = _HALF_PI * (1.0 - x)
+    two = inside & (b > 0.0) & (c <= 0.0)
+    if np.any(two):
+        vol[two], area[two] = _edge_unit(a[two], b[two])
+    three = inside & (c > 0.0)
+    if np.any(three):
+        vol[three], area[three] = _corner_unit(a[three], b[three], c[three])
     return vol, area
 
 
 def _cut_unit(lo: np.ndarray, hi: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Volume and area of the unit ball (centre 0) inside boxes ``[lo, hi]`` (P, 3)."""
+    n = len(lo)
     straddle = (lo < 0.0) & (hi > 0.0)
     neg = (hi <= 0.0) & ~straddle
-    # three one-sided terms per axis: thresholds T and coefficients C, shape (P, 3 axes, 3)
+    # up to three one-sided terms per axis (threshold t >= 0, coefficient); the first always
+    # exists, the others only when their plane cuts the ball (t < 1)
     t0 = np.where(straddle, 0.0, np.where(neg, -hi, lo))
     c0 = np.where(straddle, 2.0, 1.0)
     t1 = np.where(neg, -lo, hi)
-    c1 = np.where(t1 < 1.0, -1.0, 0.0)
+    v1 = t1 < 1.0
     t2 = -lo
-    c2 = np.where(straddle & (t2 < 1.0), -1.0, 0.0)
-    T = np.stack([t0, t1, t2], axis=2)
-    C = np.stack([c0, c1, c2], axis=2)
-    C = np.where(T < 1.0, C, 0.0)
-    T = np.minimum(T, 1.0)
-    T2 = T * T
-    coef = C[:, 0, :, None, None] * C[:, 1, None, :, None] * C[:, 2, None, None, :]
-    rad2 = T2[:, 0, :, None, None] + T2[:, 1, None, :, None] + T2[:, 2, None, None, :]
-    p, i, j, k = np.nonzero((coef != 0.0) & (rad2 < 1.0))
-    tt = np.stack([T[p, 0, i], T[p, 1, j], T[p, 2, k]], axis=1)
-    w = coef[p, i, j, k]
-    cv, ca = _corner_terms(tt)
-    n = len(lo)
+    v2 = straddle & (t2 < 1.0)
+    t1 = np.where(v1, t1, t2)  # compact: a valid third term moves to the second slot
+    v1, v2 = v1 | v2, v1 & v2
+    nk = 1 + v1.astype(np.intp) + v2  # terms per axis, (P, 3)
+    n12 = nk[:, 1] * nk[:, 2]
+    counts = nk[:, 0] * n12
+    p = np.repeat(np.arange(n), counts)
+    loc = np.arange(len(p)) - np.repeat(np.cumsum(counts) - counts, counts)
+    n12p = n12[p]
+    i = loc // n12p
+    rem = loc - i * n12p
+    n2p = nk[p, 2]
+    j = rem // n2p
+    k = rem - j * n2p
+    T = np.stack([t0, t1, t2], axis=2).reshape(n, 9)  # slot s of axis x at 3 x + s
+    C = np.stack([c0, np.full_like(c0, -1.0), np.full_like(c0, -1.0)], axis=2).reshape(n, 9)
+    ta, tb, tc = T[p, i], T[p, 3 + j], T[p, 6 + k]
+    w = C[p, i] * C[p, 3 + j] * C[p, 6 + k]
+    cv, ca = _corner_terms(ta, tb, tc)
     return np.bincount(p, w * cv, n), np.bincount(p, w * ca, n)
+
+
+def _cut_centred_unit(ax, ay, az, hh) -> tuple[np.ndarray, np.ndarray]:
+    """Unit ball in the cube ``[-hh, hh]³`` for ball centres at ``(±ax, ±ay, ±az)``, hh >= 1.
+
+    The fast path of :func:`_cut_unit` for boxes at least as wide as the ball: the ball can
+    reach at most one face per axis. With ``t = hh − |u|`` the signed distance from the centre
+    to the nearest face (reflected to +t), the axis indicator is ``2·1{x>0} − 1{x>t}`` if
+    ``0 <= t < 1``, ``2·1{x>0}`` if ``t >= 1`` and ``1{x>−t}`` if ``t < 0``: at most 8 corner
+    pieces. Arguments are 1-D arrays of equal length (``ax, ay, az >= 0``).
+    """
+    n = len(hh)
+    tA, cA, tB, hasB = [], [], [], []
+    for u in (ax, ay, az):
+        t = hh - u
+        ins = t >= 0.0
+        tA.append(np.where(ins, 0.0, -t))
+        cA.append(np.where(ins, 2.0, 1.0))
+        tB.append(t)
+        hasB.append(ins & (t < 1.0))
+    idx, w, t0, t1, t2 = [], [], [], [], []
+    for ex in (0, 1):
+        for ey in (0, 1):
+            for ez in (0, 1):
+                e = (ex, ey, ez)
+                valid = None
+                coef = np.ones(n)
+                for k in range(3):
+                    if e[k]:
+                        valid = hasB[k] if valid is None else valid & hasB[k]
+                        coef = -coef
+                    else:
+                        coef = coef * cA[k]
+                sel = np.arange(n) if valid is None else np.flatnonzero(valid)
+                idx.append(sel)
+                w.append(coef[sel])
+                th = [tB[k] if e[k] else tA[k] for k in range(3)]
+                t0.append(th[0][sel])
+                t1.append(th[1][sel])
+                t2.append(th[2][sel])
+    idx = np.concatenate(idx)
+    w = np.concatenate(w)
+    cv, ca = _corner_terms(np.concatenate(t0), np.concatenate(t1), np.concatenate(t2))
+    return np.bincount(idx, w * cv, n), np.bincount(idx, w * ca, n)
 
 
 def _prepare(centers, radii, lower, upper):

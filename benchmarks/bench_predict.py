@@ -1,0 +1,151 @@
+"""Throughput of ``dragnet.dem_hook.predict_drag`` (particles per second, features and network).
+
+Assembly: coarse spheres (D = 5 mm) on a jittered simple-cubic lattice of spacing 1.02 D, and
+``--fines-per-pore`` fine spheres (d/D uniform in [0.05, 0.3]) in each pore of that lattice,
+placed clear of the coarse ones; N counts both. Flow along +y, |∇p| = 100 Pa/m, default box
+rule ("SC": side 2 D), threshold 0.5. The network is the default model if one is shipped,
+otherwise a random 7-20-20-1 DragModel with the same cost. Each size is timed ``--repeat``
+times; the best run is reported (the machine is shared).
+
+    .venv/bin/python benchmarks/bench_predict.py [--sizes 1000 10000 100000] [--out FILE]
+"""
+
+from __future__ import annotations
+
+import argparse
+import platform
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+D = 5e-3
+
+
+def assembly(n_total: int, fines_per_pore: int = 1, seed: int = 0):
+    """Positions (N, 3) and radii (N,) of a jittered SC skeleton with fines in its pores."""
+    rng = np.random.default_rng(seed)
+    per = 1 + fines_per_pore
+    m = max(2, round((n_total / per) ** (1 / 3)))
+    s = 1.02 * D
+    g = np.arange(m) * s
+    coarse = np.stack(np.meshgrid(g, g, g, indexing="ij"), -1).reshape(-1, 3)
+    coarse = coarse + rng.uniform(-0.005 * D, 0.005 * D, coarse.shape)
+    pores = coarse[np.all(coarse < g[-1] - 0.1 * s, axis=1)] + 0.5 * s
+    fines = np.repeat(pores, fines_per_pore, axis=0)
+    rf = rng.uniform(0.025, 0.15, len(fines)) * D
+    # the pore centre is 0.883 D from the coarse centres: keep fines clear of them
+    fines = fines + rng.uniform(-0.15, 0.15, fines.shape) * D
+    x = np.vstack([coarse, fines])
+    r = np.concatenate([np.full(len(coarse), 0.5 * D), rf])
+    return x[:n_total], r[:n_total]
+
+
+def bench_model():
+    """The default model, or a random DragModel of the same shape (same cost)."""
+    from dragnet.ann import DragModel, MinMaxMap, load_model
+    from dragnet.dem_hook import FEATURE_NAMES
+
+    try:
+        return load_model(None), "default model"
+    except (FileNotFoundError, OSError, ValueError):
+        pass
+    rng = np.random.default_rng(1)
+    sizes = [7, 20, 20, 1]
+    pairs = zip(sizes[:-1], sizes[1:], strict=True)
+    layers = [(rng.normal(size=(o, i)), rng.normal(size=o)) for i, o in pairs]
+    lo = np.array([0.0, 0.0, 0.0, 0.0, -0.01, -0.01, -0.01])
+    hi = np.array([1.0, 1.0, 1.0, 1.0, 0.01, 0.01, 0.01])
+    model = DragModel(
+        feature_names=FEATURE_NAMES,
+        layers=layers,
+        activations=("tanh", "tanh", "logistic"),
+        input_map=MinMaxMap(lo, hi),
+        target_map=MinMaxMap([0.0], [0.1], 0.1, 0.9),
+        target_transform="none",
+        input_min=lo,
+        input_max=hi,
+        length_scale=0.01,
+    )
+    return model, "random 7-20-20-1 DragModel (no default model shipped)"
+
+
+def machine_speed() -> float:
+    """ns per element of a float64 multiply of 1e7 elements (to compare machines)."""
+    a = np.random.default_rng(0).random(10**7)
+    best = np.inf
+    for _ in range(3):
+        t = time.perf_counter()
+        _ = a * a
+        best = min(best, time.perf_counter() - t)
+    return best / a.size * 1e9
+
+
+def run(sizes, repeat: int, fines_per_pore: int, model) -> list[dict]:
+    from dragnet.dem_hook import predict_drag
+
+    rows = []
+    for n in sizes:
+        x, r = assembly(n, fines_per_pore)
+        best = None
+        for _ in range(repeat):
+            t = time.perf_counter()
+            _, info = predict_drag(x, r, (0.0, -100.0, 0.0), model=model, return_info=True)
+            wall = time.perf_counter() - t
+            if best is None or wall < best[0]:
+                best = (wall, info)
+        wall, info = best
+        rows.append(
+            dict(
+                n=len(x),
+                small=info.n_small,
+                large=info.n_large,
+                wall=wall,
+                rate=len(x) / wall,
+                features=info.timings["features"],
+                network=info.timings["network"],
+                large_t=info.timings["large"],
+                oor=info.n_out_of_range,
+            )
+        )
+    return rows
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
+    ap.add_argument("--sizes", type=int, nargs="+", default=[1000, 10000, 100000])
+    ap.add_argument("--repeat", type=int, default=3)
+    ap.add_argument("--fines-per-pore", type=int, default=1)
+    ap.add_argument("--out", type=Path, default=None, help="also write the report to this file")
+    args = ap.parse_args(argv)
+
+    model, what = bench_model()
+    x, r = assembly(2000, args.fines_per_pore)  # warm-up (imports, caches)
+    from dragnet.dem_hook import predict_drag
+
+    predict_drag(x, r, (0.0, -100.0, 0.0), model=model)
+    rows = run(args.sizes, args.repeat, args.fines_per_pore, model)
+    lines = [
+        "$ " + " ".join([Path(sys.executable).name, *sys.argv]),
+        f"# {platform.node()} {platform.machine()}, python {platform.python_version()}, "
+        f"numpy {np.__version__}; float64 multiply {machine_speed():.2f} ns/element",
+        f"# model: {what}; fines per pore: {args.fines_per_pore}; best of {args.repeat}",
+        f"{'N':>8} {'small':>7} {'large':>7} {'total s':>9} {'particles/s':>12} "
+        f"{'small-box s':>11} {'network s':>9} {'large-box s':>11} {'out-of-range':>12}",
+    ]
+    for w in rows:
+        lines.append(
+            f"{w['n']:>8} {w['small']:>7} {w['large']:>7} {w['wall']:>9.4f} {w['rate']:>12.3g} "
+            f"{w['features']:>11.4f} {w['network']:>9.4f} {w['large_t']:>11.4f} {w['oor']:>12}"
+        )
+    text = "\n".join(lines)
+    print(text)
+    if args.out:
+        args.out.parent.mkdir(parents=True, exist_ok=True)
+        args.out.write_text(text + "\n")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
