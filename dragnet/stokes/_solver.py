@@ -390,6 +390,7 @@ def _solve_linear(a_form, L_form, a_ufl, bcs, V, Q, mu, dx, kind, params, mpcs):
     p, q = ufl.TrialFunction(Q), ufl.TestFunction(Q)
     a_p = fem.form([[a_ufl[0][0], None], [None, (1.0 / mu) * p * q * dx]])
     bcs_L = fem.bcs_by_block(fem.extract_function_spaces(L_form), bcs)
+    P = None
     if mpcs is None:
         if kind == "direct":
             A = fp.assemble_matrix_block(a_form, bcs=bcs)
@@ -490,5 +491,10 @@ def _solve_linear(a_form, L_form, a_ufl, bcs, V, Q, mu, dx, kind, params, mpcs):
         uh.x.scatter_forward()
         ph.x.scatter_forward()
     info = SolverInfo(kind, desc, int(its), float(rel), int(reason))
-    ksp.destroy()
+    # free the PETSc objects now: left to the garbage collector, the MUMPS factors and
+    # matrices of a sweep worker pile up (~1 GB per production case)
+    ksp.getPC().reset()  # the factors (the PC wrapper alone does not release them)
+    for obj in (ksp, A, P, b, x, res, nsp):
+        if obj is not None:
+            obj.destroy()
     return uh, ph, info, t_asm, t_solve
