@@ -272,6 +272,12 @@ def test_csv_schema(local_sweep):
         rec = recs[row["case_id"]]
         for name, col in SCHEMA.items():
             v = row[name]
+            if name == "faxen":  # derived at consolidation, not stored in the records
+                from dragnet.faxen import faxen_drag
+
+                want = faxen_drag(rec["packing"], rec["d"], [rec["x"], rec["y"], rec["z"]])[0]
+                assert v == pytest.approx(want, rel=1e-12)
+                continue
             if rec["status"] == "ok" or rec[name] is not None:
                 if col.dtype == "float":
                     assert isinstance(v, float) and (math.isfinite(v)), name

@@ -55,6 +55,29 @@ def _cell(value) -> str:
     return str(value)
 
 
+def _add_faxen(rows: list[dict]) -> None:
+    """Fill the derived ``faxen`` column (cheap: an interpolation per case)."""
+    import numpy as np
+
+    from dragnet.faxen import faxen_drag
+
+    todo = [r for r in rows if r.get("faxen") is None and r.get("d") and r.get("packing")]
+    for pk in {r["packing"] for r in todo}:
+        sub = [r for r in todo if r["packing"] == pk]
+        try:
+            vals = faxen_drag(
+                pk,
+                np.array([r["d"] for r in sub], dtype=float),
+                np.array([[r["x"], r["y"], r["z"]] for r in sub], dtype=float),
+                L=float(sub[0].get("L") or 0.01),
+            )
+        except (ValueError, FileNotFoundError) as err:
+            log.warning("no Faxén column for %s: %s", pk, err)
+            continue
+        for r, v in zip(sub, vals):
+            r["faxen"] = float(v)
+
+
 def consolidate(
     out_dir: str | os.PathLike,
     csv_path: str | os.PathLike | None = None,
@@ -89,6 +112,7 @@ def consolidate(
     rows = [good[k] for k in sorted(good)]
     if not include_failed:
         rows = [r for r in rows if r.get("status") == "ok"]
+    _add_faxen(rows)
     buf = io.StringIO()
     w = csv.writer(buf, lineterminator="\n")
     w.writerow(COLUMNS)

@@ -88,6 +88,13 @@ _COLUMNS = (
         "CGM-S drag share of the small sphere (its surface / the solid surface of the cell)",
     ),
     Column(
+        "faxen",
+        "float",
+        "-",
+        "Faxén drag of the small sphere on the skeleton-only flow, 3πμd(u + d²/24 ∇²u) / (ΔP L²) "
+        "(`dragnet.faxen`; derived at consolidation from the shipped skeleton fields)",
+    ),
+    Column(
         "fem_drag",
         "float",
         "-",
