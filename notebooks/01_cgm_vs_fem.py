@@ -50,7 +50,7 @@ print(summary.round(5).to_string(index=False))
 # %%
 packings = [p for p in ("SC", "BCC", "FCC") if p in set(df.packing)]
 fig, axes = plt.subplots(1, len(packings), figsize=(5 * len(packings), 4.2), squeeze=False)
-for ax, p in zip(axes[0], packings):
+for ax, p in zip(axes[0], packings, strict=True):
     sub = df[df.packing == p]
     sizes = sorted(sub.d_over_D.unique())
     data = [sub.fem_drag[sub.d_over_D == s].to_numpy() for s in sizes]

@@ -33,7 +33,8 @@ plane["faxen"] = faxen_drag("SC", plane.d.to_numpy(), plane[["x", "y", "z"]].to_
 # %%
 fig, axes = plt.subplots(1, 2, figsize=(10, 4.5), sharey=True)
 vmax = max(plane.fem_drag.max(), plane.faxen.max())
-for ax, col, title in zip(axes, ("fem_drag", "faxen"), ("FEM", "Faxén (skeleton flow)")):
+titles = ("FEM", "Faxén (skeleton flow)")
+for ax, col, title in zip(axes, ("fem_drag", "faxen"), titles, strict=True):
     sc = ax.scatter(
         plane.x * 1e3, plane.y * 1e3, c=plane[col], s=140, marker="s", vmin=0, vmax=vmax
     )

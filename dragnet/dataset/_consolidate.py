@@ -74,7 +74,7 @@ def _add_faxen(rows: list[dict]) -> None:
         except (ValueError, FileNotFoundError) as err:
             log.warning("no Faxén column for %s: %s", pk, err)
             continue
-        for r, v in zip(sub, vals):
+        for r, v in zip(sub, vals, strict=True):
             r["faxen"] = float(v)
 
 

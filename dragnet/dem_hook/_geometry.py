@@ -153,9 +153,22 @@ def _cut_centred_unit(ax, ay, az, hh) -> tuple[np.ndarray, np.ndarray]:
     pieces. Arguments are 1-D arrays of equal length (``ax, ay, az >= 0``).
     """
     n = len(hh)
+    tx, ty, tz = hh - ax, hh - ay, hh - az
+    cx, cy, cz = tx < 1.0, ty < 1.0, tz < 1.0
+    one = (cx.astype(np.int8) + cy + cz) == 1
+    vol = np.zeros(n)
+    area = np.zeros(n)
+    if np.any(one):  # one plane cuts the ball: the part below it, a cap of height 1 + t
+        ts = np.where(cx, tx, np.where(cy, ty, tz))[one]
+        vol[one] = math.pi / 3.0 * (1.0 + ts) ** 2 * (2.0 - ts)
+        area[one] = 2.0 * math.pi * (1.0 + ts)
+        if np.all(one):
+            return vol, area
+    rest = np.flatnonzero(~one)
+    hh = hh[rest]
+    n = len(rest)
     tA, cA, tB, hasB = [], [], [], []
-    for u in (ax, ay, az):
-        t = hh - u
+    for t in (tx[rest], ty[rest], tz[rest]):
         ins = t >= 0.0
         tA.append(np.where(ins, 0.0, -t))
         cA.append(np.where(ins, 2.0, 1.0))
@@ -184,7 +197,9 @@ def _cut_centred_unit(ax, ay, az, hh) -> tuple[np.ndarray, np.ndarray]:
     idx = np.concatenate(idx)
     w = np.concatenate(w)
     cv, ca = _corner_terms(np.concatenate(t0), np.concatenate(t1), np.concatenate(t2))
-    return np.bincount(idx, w * cv, n), np.bincount(idx, w * ca, n)
+    vol[rest] = np.bincount(idx, w * cv, n)
+    area[rest] = np.bincount(idx, w * ca, n)
+    return vol, area
 
 
 def _prepare(centers, radii, lower, upper):
