@@ -309,9 +309,10 @@ class _ColumnGrid:
     Candidates are a superset: callers filter them exactly.
     """
 
-    def __init__(self, pts: np.ndarray, w: float):
+    def __init__(self, pts: np.ndarray, w: float, nsub: int = 1):
         self.lo = pts.min(axis=0) - 1e-12 * max(1.0, float(np.abs(pts).max()))
-        self.w = float(w)
+        self.nsub = int(nsub)
+        self.w = float(w) / self.nsub
         ij = np.floor((pts[:, :2] - self.lo[:2]) / self.w).astype(np.int64)
         self.nx, self.ny = (int(v) + 1 for v in ij.max(axis=0))
         z = pts[:, 2] - self.lo[2]
@@ -327,13 +328,15 @@ class _ColumnGrid:
         z = q[:, 2] - self.lo[2]
         zlo = z - hq * (1 + 1e-12)
         zhi = z + hq * (1 + 1e-12)
-        starts = np.empty((m, 9), dtype=np.int64)
-        ends = np.empty((m, 9), dtype=np.int64)
+        offs = range(-self.nsub, self.nsub + 1)
+        nc = len(offs) ** 2
+        starts = np.empty((m, nc), dtype=np.int64)
+        ends = np.empty((m, nc), dtype=np.int64)
         k = 0
-        for dx in (-1, 0, 1):
+        for dx in offs:
             cx = ij[:, 0] + dx
             okx = (cx >= 0) & (cx < self.nx)
-            for dy in (-1, 0, 1):
+            for dy in offs:
                 cy = ij[:, 1] + dy
                 ok = okx & (cy >= 0) & (cy < self.ny)
                 base = (cx * self.ny + cy) * self.span
@@ -342,10 +345,16 @@ class _ColumnGrid:
                 starts[:, k] = s
                 ends[:, k] = np.where(ok, e, s)
                 k += 1
-        s, n = starts.ravel(), (ends - starts).ravel()
-        qi = np.repeat(np.repeat(np.arange(m), 9), n)
+        cnt = ends - starts
+        s, n = starts.ravel(), cnt.ravel()
+        qi = np.repeat(np.arange(m), cnt.sum(axis=1))  # a query's columns are consecutive
         pos = np.arange(len(qi)) + np.repeat(s - (np.cumsum(n) - n), n)
         return qi, self.order[pos]
+
+    def column_key(self, q: np.ndarray) -> np.ndarray:
+        """Sort key of points ``q`` (column, then z): an order with good memory locality."""
+        ij = np.clip(np.floor((q[:, :2] - self.lo[:2]) / self.w), -1, None).astype(np.int64)
+        return (ij[:, 0] * self.ny + ij[:, 1]) * self.span + (q[:, 2] - self.lo[2])
 
 
 def _pairs(tree: cKDTree, points: np.ndarray, radius: np.ndarray, p: float):
@@ -416,49 +425,55 @@ def _box_sums(x, r, large, centre, side, R, single: bool):
     vol_p = (4.0 / 3.0 * math.pi) * r**3
     area_p = (4.0 * math.pi) * r**2
     yx, yy, yz = (np.ascontiguousarray(y[:, k]) for k in range(3))
+    # process the boxes in column order: neighbouring queries share memory (2x faster)
+    finder0 = groups[0][1]
+    if single:
+        visit = np.argsort(finder0.column_key(y[centre]), kind="stable")
+    else:
+        visit = np.arange(m)
     for s in range(0, m, _QUERY_CHUNK):
-        rows = np.arange(s, min(s + _QUERY_CHUNK, m))
+        rows = visit[s : s + _QUERY_CHUNK]
         c = centre[rows]
         h = h_all[rows]
         yc = y[c]
+        cx, cy, cz = yx[c], yy[c], yz[c]
         nrow = len(rows)
         for gi, finder, rmax, is_large in groups:
             if single:  # boxes aligned with the grid: a cube of the box plus a radius
                 qi, jl = finder.pairs(yc, h + rmax)
                 j = gi[jl]
-                ax = np.abs(yx[j] - yc[qi, 0])
-                ay = np.abs(yy[j] - yc[qi, 1])
-                az = np.abs(yz[j] - yc[qi, 2])
+                ax = np.abs(yx[j] - cx[qi])
+                ay = np.abs(yy[j] - cy[qi])
+                az = np.abs(yz[j] - cz[qi])
             else:  # rotated boxes: Euclidean ball around the box
                 qi, jl = _pairs(finder, yc, math.sqrt(3.0) * h + rmax, 2.0)
                 j = gi[jl]
                 q = np.abs(np.einsum("pab,pb->pa", R[rows[qi]], y[j] - yc[qi]))
                 ax, ay, az = q[:, 0], q[:, 1], q[:, 2]
-            hp = h[qi]
             rj = r[j]
-            amax = np.maximum(np.maximum(ax, ay), az)
-            inside = amax + rj <= hp
-            vol = np.where(inside, vol_p[j], 0.0)
-            area = np.where(inside, area_p[j], 0.0)
-            cut = np.flatnonzero((amax < hp + rj) & ~inside)
+            d = np.maximum(np.maximum(ax, ay), az) - h[qi]  # Chebyshev distance to the box
+            ins = np.flatnonzero(d <= -rj)  # wholly inside
+            cut = np.flatnonzero(np.abs(d) < rj)  # crossing the box surface
+            # (astype: bincount of nothing returns integers)
+            vol = np.bincount(qi[ins], vol_p[j[ins]], nrow).astype(np.float64, copy=False)
+            area = np.bincount(qi[ins], area_p[j[ins]], nrow).astype(np.float64, copy=False)
             for t in range(0, len(cut), _GEOM_CHUNK):
                 cs = cut[t : t + _GEOM_CHUNK]
                 rc = rj[cs]
                 inv = 1.0 / rc
-                hu = hp[cs] * inv
-                wide = hu >= 1.0
-                if np.all(wide):
+                hu = h[qi[cs]] * inv
+                if np.all(hu >= 1.0):
                     v, a = _cut_centred_unit(ax[cs] * inv, ay[cs] * inv, az[cs] * inv, hu)
                 else:  # a ball wider than the box: the general inclusion–exclusion
                     u = np.stack([ax[cs], ay[cs], az[cs]], axis=1) * inv[:, None]
                     v, a = _cut_unit(-hu[:, None] - u, hu[:, None] - u)
-                vol[cs] = v * rc**3
-                area[cs] = a * rc**2
-            sv = np.bincount(qi, vol, nrow)
-            out[0, rows] += sv
-            out[1, rows] += np.bincount(qi, area, nrow)
+                qc = qi[cs]
+                vol += np.bincount(qc, v * rc**3, nrow)
+                area += np.bincount(qc, a * rc**2, nrow)
+            out[0, rows] += vol
+            out[1, rows] += area
             if is_large:
-                out[2, rows] += sv
+                out[2, rows] += vol
     return out
 
 

@@ -33,6 +33,7 @@ import numpy as np
 __all__ = ["sphere_box_area", "sphere_box_volume", "sphere_box_volume_area"]
 
 _HALF_PI = 0.5 * math.pi
+_TINY = 1e-300
 #: Pairs processed at once by the inclusion–exclusion (bounds the 27-term temporaries).
 _CHUNK = 32768
 
@@ -146,59 +147,53 @@ def _cut_unit(lo: np.ndarray, hi: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 def _cut_centred_unit(ax, ay, az, hh) -> tuple[np.ndarray, np.ndarray]:
     """Unit ball in the cube ``[-hh, hh]³`` for ball centres at ``(±ax, ±ay, ±az)``, hh >= 1.
 
-    The fast path of :func:`_cut_unit` for boxes at least as wide as the ball: the ball can
+    The fast path of :func:`_cut_unit` for boxes at least as wide as the ball, which can then
     reach at most one face per axis. With ``t = hh − |u|`` the signed distance from the centre
-    to the nearest face (reflected to +t), the axis indicator is ``2·1{x>0} − 1{x>t}`` if
-    ``0 <= t < 1``, ``2·1{x>0}`` if ``t >= 1`` and ``1{x>−t}`` if ``t < 0``: at most 8 corner
-    pieces. Arguments are 1-D arrays of equal length (``ax, ay, az >= 0``).
+    to the nearest face (reflected to +t), an axis is *uncut* (U, ``t >= 1``), *cut* (C,
+    ``0 <= t < 1``: indicator ``2·1{x>0} − 1{x>t}``) or *outside* (O, ``t < 0``: indicator
+    ``1{x>−t}``). Expanding the product, the ball in the box is
+
+        Σ_T (−1)^(|T| − n_O) 2^(3 − |T|) K(|t_T|)  over the axis sets T ⊇ O with no U axis,
+
+    K the corner piece beyond the thresholds |t_k|, k ∈ T (:func:`_corner_unit`; one threshold:
+    a quarter cap, two: :func:`_edge_unit`). The size of T fixes the kind of piece, so every
+    term is evaluated on whole arrays. Arguments are 1-D arrays of equal length, ``ax, ay,
+    az >= 0``.
     """
-    n = len(hh)
-    tx, ty, tz = hh - ax, hh - ay, hh - az
-    cx, cy, cz = tx < 1.0, ty < 1.0, tz < 1.0
-    one = (cx.astype(np.int8) + cy + cz) == 1
-    vol = np.zeros(n)
-    area = np.zeros(n)
-    if np.any(one):  # one plane cuts the ball: the part below it, a cap of height 1 + t
-        ts = np.where(cx, tx, np.where(cy, ty, tz))[one]
-        vol[one] = math.pi / 3.0 * (1.0 + ts) ** 2 * (2.0 - ts)
-        area[one] = 2.0 * math.pi * (1.0 + ts)
-        if np.all(one):
-            return vol, area
-    rest = np.flatnonzero(~one)
-    hh = hh[rest]
-    n = len(rest)
-    tA, cA, tB, hasB = [], [], [], []
-    for t in (tx[rest], ty[rest], tz[rest]):
-        ins = t >= 0.0
-        tA.append(np.where(ins, 0.0, -t))
-        cA.append(np.where(ins, 2.0, 1.0))
-        tB.append(t)
-        hasB.append(ins & (t < 1.0))
-    idx, w, t0, t1, t2 = [], [], [], [], []
-    for ex in (0, 1):
-        for ey in (0, 1):
-            for ez in (0, 1):
-                e = (ex, ey, ez)
-                valid = None
-                coef = np.ones(n)
-                for k in range(3):
-                    if e[k]:
-                        valid = hasB[k] if valid is None else valid & hasB[k]
-                        coef = -coef
-                    else:
-                        coef = coef * cA[k]
-                sel = np.arange(n) if valid is None else np.flatnonzero(valid)
-                idx.append(sel)
-                w.append(coef[sel])
-                th = [tB[k] if e[k] else tA[k] for k in range(3)]
-                t0.append(th[0][sel])
-                t1.append(th[1][sel])
-                t2.append(th[2][sel])
-    idx = np.concatenate(idx)
-    w = np.concatenate(w)
-    cv, ca = _corner_terms(np.concatenate(t0), np.concatenate(t1), np.concatenate(t2))
-    vol[rest] = np.bincount(idx, w * cv, n)
-    area[rest] = np.bincount(idx, w * ca, n)
+    t = (hh - ax, hh - ay, hh - az)
+    out = [tk < 0.0 for tk in t]
+    unc = [tk >= 1.0 for tk in t]
+    # thresholds |t| in (0, 1]: zero is nudged to a denormal so that K's formulas (which need a
+    # non-zero first argument) hold; > 1 is clamped (the piece is empty)
+    th = [np.minimum(np.maximum(np.abs(tk), _TINY), 1.0) for tk in t]
+    n_out = out[0].astype(np.int8) + out[1] + out[2]
+    odd = (n_out & 1).astype(bool)
+    none_out = n_out == 0
+    full = none_out.astype(np.float64)
+    vol = full * (4.0 / 3.0 * math.pi)  # T = ∅: 8 K(∅) = the ball
+    area = full * (4.0 * math.pi)
+    for k in range(3):  # |T| = 1: quarter caps, coefficient −4 (no O axis) or +4 (T = O)
+        valid = ~unc[k] & (none_out | ((n_out == 1) & out[k]))
+        w = np.where(valid, np.where(none_out, -4.0, 4.0), 0.0)
+        x = th[k]
+        vol += w * (math.pi / 12.0) * (1.0 - x) ** 2 * (2.0 + x)
+        area += w * _HALF_PI * (1.0 - x)
+    for k, m in ((0, 1), (0, 2), (1, 2)):  # |T| = 2: edges, coefficient ∓2
+        rest = 3 - k - m
+        valid = ~unc[k] & ~unc[m] & ~out[rest]
+        sel = np.flatnonzero(valid)
+        if len(sel):
+            v, a = _edge_unit(th[k][sel], th[m][sel])
+            w = np.where(odd[sel], -2.0, 2.0)
+            vol[sel] += w * v
+            area[sel] += w * a
+    sel = np.flatnonzero(~unc[0] & ~unc[1] & ~unc[2])  # |T| = 3: corners, coefficient ±1
+    if len(sel):
+        a0, a1, a2 = th[0][sel], th[1][sel], th[2][sel]
+        v, a = _corner_unit(a0, a1, a2)
+        w = np.where(odd[sel], 1.0, -1.0) * (a0 * a0 + a1 * a1 + a2 * a2 < 1.0)
+        vol[sel] += w * v
+        area[sel] += w * a
     return vol, area
 
 
