@@ -3,9 +3,11 @@
 Assembly: coarse spheres (D = 5 mm) on a jittered simple-cubic lattice of spacing 1.02 D, and
 ``--fines-per-pore`` fine spheres (d/D uniform in [0.05, 0.3]) in each pore of that lattice,
 placed clear of the coarse ones; N counts both. Flow along +y, |∇p| = 100 Pa/m, default box
-rule ("SC": side 2 D), threshold 0.5. The network is the default model if one is shipped,
-otherwise a random 7-20-20-1 DragModel with the same cost. Each size is timed ``--repeat``
-times; the best run is reported (the machine is shared).
+rule ("SC": side 2 D), threshold 0.5, policy "clip" (so that the network runs on every small
+particle). The network is the default model if one is shipped, otherwise a random 7-20-20-1
+DragModel with the same cost. Each size is timed ``--repeat`` times; the run with the least CPU
+time is reported. The last line repeats the largest size with ``targets`` = the small particles
+(a fixed skeleton: no boxes for the large ones).
 
     .venv/bin/python benchmarks/bench_predict.py [--sizes 1000 10000 100000] [--out FILE]
 """
@@ -13,6 +15,7 @@ times; the best run is reported (the machine is shared).
 from __future__ import annotations
 
 import argparse
+import os
 import platform
 import sys
 import time
@@ -82,31 +85,43 @@ def machine_speed() -> float:
     return best / a.size * 1e9
 
 
-def run(sizes, repeat: int, fines_per_pore: int, model) -> list[dict]:
+def run(sizes, repeat: int, fines_per_pore: int, model, targets: str = "all") -> list[dict]:
+    """Best-of-``repeat`` wall and CPU seconds of one ``predict_drag`` call per size."""
     from dragnet.dem_hook import predict_drag
 
     rows = []
     for n in sizes:
         x, r = assembly(n, fines_per_pore)
+        tg = None if targets == "all" else np.flatnonzero(r < 0.5 * r.max())
         best = None
         for _ in range(repeat):
-            t = time.perf_counter()
-            _, info = predict_drag(x, r, (0.0, -100.0, 0.0), model=model, return_info=True)
-            wall = time.perf_counter() - t
-            if best is None or wall < best[0]:
-                best = (wall, info)
-        wall, info = best
+            t, c = time.perf_counter(), time.process_time()
+            _, info = predict_drag(
+                x,
+                r,
+                (0.0, -100.0, 0.0),
+                model=model,
+                out_of_range="clip",
+                targets=tg,
+                return_info=True,
+            )
+            wall, cpu = time.perf_counter() - t, time.process_time() - c
+            if best is None or cpu < best[1]:
+                best = (wall, cpu, info)
+        wall, cpu, info = best
+        tm = info.timings
         rows.append(
             dict(
                 n=len(x),
                 small=info.n_small,
                 large=info.n_large,
+                net=info.n_network,
                 wall=wall,
-                rate=len(x) / wall,
-                features=info.timings["features"],
-                network=info.timings["network"],
-                large_t=info.timings["large"],
-                oor=info.n_out_of_range,
+                cpu=cpu,
+                share_features=tm["features"] / tm["total"],
+                share_network=tm["network"] / tm["total"],
+                share_large=tm["large"] / tm["total"],
+                targets=targets,
             )
         )
     return rows
@@ -126,18 +141,23 @@ def main(argv=None) -> int:
 
     predict_drag(x, r, (0.0, -100.0, 0.0), model=model)
     rows = run(args.sizes, args.repeat, args.fines_per_pore, model)
+    rows += run(args.sizes[-1:], args.repeat, args.fines_per_pore, model, targets="small")
     lines = [
         "$ " + " ".join([Path(sys.executable).name, *sys.argv]),
-        f"# {platform.node()} {platform.machine()}, python {platform.python_version()}, "
-        f"numpy {np.__version__}; float64 multiply {machine_speed():.2f} ns/element",
-        f"# model: {what}; fines per pore: {args.fines_per_pore}; best of {args.repeat}",
-        f"{'N':>8} {'small':>7} {'large':>7} {'total s':>9} {'particles/s':>12} "
-        f"{'small-box s':>11} {'network s':>9} {'large-box s':>11} {'out-of-range':>12}",
+        f"# {platform.node()} {platform.machine()}, {os.cpu_count()} cores, load average "
+        f"{os.getloadavg()[0]:.1f}; python {platform.python_version()}, numpy {np.__version__}; "
+        f"float64 multiply {machine_speed():.2f} ns/element",
+        f"# model: {what}; fines per pore: {args.fines_per_pore}; best of {args.repeat} (by CPU)",
+        "# rate = N / CPU seconds (wall/CPU > 1: the cores are shared); the split is the share",
+        "# of wall time in small-particle boxes (features), the network, large-particle boxes",
+        f"{'N':>8} {'small':>7} {'large':>7} {'targets':>7} {'wall s':>8} {'CPU s':>8} "
+        f"{'particles/s':>12} {'features':>8} {'network':>8} {'large':>8}",
     ]
     for w in rows:
         lines.append(
-            f"{w['n']:>8} {w['small']:>7} {w['large']:>7} {w['wall']:>9.4f} {w['rate']:>12.3g} "
-            f"{w['features']:>11.4f} {w['network']:>9.4f} {w['large_t']:>11.4f} {w['oor']:>12}"
+            f"{w['n']:>8} {w['small']:>7} {w['large']:>7} {w['targets']:>7} {w['wall']:>8.3f} "
+            f"{w['cpu']:>8.3f} {w['n'] / w['cpu']:>12.3g} {w['share_features']:>8.1%} "
+            f"{w['share_network']:>8.1%} {w['share_large']:>8.1%}"
         )
     text = "\n".join(lines)
     print(text)
