@@ -3,6 +3,7 @@ import logging
 import math
 import subprocess
 import sys
+import zlib
 
 import numpy as np
 import pytest
@@ -270,7 +271,7 @@ def test_bounding_volume_frame_scale_and_order_invariance(packing, d, c):
     """Rotated (flow frame), scaled and shuffled assembly: same inputs; ties only swap spheres."""
     cell = UnitCell.from_params(packing, d=d, center=c)
     x, r, i = lattice_assembly(cell)
-    rng = np.random.default_rng(abs(hash((packing, d, c))) % 2**32)
+    rng = np.random.default_rng(zlib.crc32(repr((packing, d, c)).encode()))
     u = rng.normal(size=3)  # flow direction in the DEM frame
     Q = flow_frame(u).T  # maps +y onto u, the inverse of the flow frame
     perm = rng.permutation(len(r))
@@ -295,6 +296,7 @@ def test_bounding_volume_sums_equal_brute_force():
     rng = np.random.default_rng(4)
     n = 400
     x = rng.uniform(0, 0.03, (n, 3))
+    x[n // 2 :] += (5.0, 0.0, 3.0)  # a second cluster far away: sparse, looked-up columns
     r = np.where(rng.random(n) < 0.3, rng.uniform(2e-3, 4e-3, n), rng.uniform(1e-4, 8e-4, n))
     large = r >= 0.5 * r.max()
     for box_size, flow in (

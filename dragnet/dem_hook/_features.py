@@ -305,41 +305,53 @@ class _ColumnGrid:
 
     The points are sorted by (column, z), so the candidates of a cube of half-width ``<= w``
     (the column width) in each of the 3 × 3 columns around it are one contiguous range, found
-    with two ``searchsorted``; no Python objects per pair (much faster than cKDTree's lists).
-    Candidates are a superset: callers filter them exactly.
+    with two ``searchsorted`` on a float key ``column · span + z / w``; no Python objects per
+    pair (much faster than cKDTree's lists). Candidates are a superset (the key's rounding is
+    covered by a margin): callers filter them exactly. Columns are numbered densely when there
+    are few of them, else only the occupied ones (then looked up), which keeps the key small.
     """
 
-    def __init__(self, pts: np.ndarray, w: float, nsub: int = 1):
-        self.lo = pts.min(axis=0) - 1e-12 * max(1.0, float(np.abs(pts).max()))
-        self.nsub = int(nsub)
-        self.w = float(w) / self.nsub
+    def __init__(self, pts: np.ndarray, w: float):
+        self.lo = pts.min(axis=0)
+        self.w = float(w)
         ij = np.floor((pts[:, :2] - self.lo[:2]) / self.w).astype(np.int64)
         self.nx, self.ny = (int(v) + 1 for v in ij.max(axis=0))
-        z = pts[:, 2] - self.lo[2]
-        self.span = float(z.max()) + 2.0 * self.w + 1.0 + 1e-6 * self.w  # > z range + margins
-        key = (ij[:, 0] * self.ny + ij[:, 1]) * self.span + z
+        raw = ij[:, 0] * self.ny + ij[:, 1]
+        self.dense = self.nx * self.ny <= 4 * len(pts) + 1024
+        if self.dense:
+            col = raw
+        else:
+            self.occupied, col = np.unique(raw, return_inverse=True)
+        z = (pts[:, 2] - self.lo[2]) / self.w
+        self.span = float(z.max()) + 4.0  # > z range + 2 query half-widths (<= 1 in units of w)
+        key = col * self.span + z
         self.order = np.argsort(key, kind="stable")
         self.keys = key[self.order]
+        self.eps = 8.0 * float(np.spacing(max(abs(self.keys[-1]), 1.0)))
+
+    def _column(self, cx, cy):
+        ok = (cx >= 0) & (cx < self.nx) & (cy >= 0) & (cy < self.ny)
+        raw = cx * self.ny + cy
+        if self.dense:
+            return raw, ok
+        pos = np.minimum(np.searchsorted(self.occupied, raw), len(self.occupied) - 1)
+        return pos, ok & (self.occupied[pos] == raw)
 
     def pairs(self, q: np.ndarray, hq: np.ndarray):
         """(query row, point index) of every point in the column ranges of the cubes."""
         m = len(q)
         ij = np.floor((q[:, :2] - self.lo[:2]) / self.w).astype(np.int64)
-        z = q[:, 2] - self.lo[2]
-        zlo = z - hq * (1 + 1e-12)
-        zhi = z + hq * (1 + 1e-12)
-        offs = range(-self.nsub, self.nsub + 1)
-        nc = len(offs) ** 2
-        starts = np.empty((m, nc), dtype=np.int64)
-        ends = np.empty((m, nc), dtype=np.int64)
+        z = (q[:, 2] - self.lo[2]) / self.w
+        hw = hq / self.w
+        zlo = z - hw - self.eps
+        zhi = z + hw + self.eps
+        starts = np.empty((m, 9), dtype=np.int64)
+        ends = np.empty((m, 9), dtype=np.int64)
         k = 0
-        for dx in offs:
-            cx = ij[:, 0] + dx
-            okx = (cx >= 0) & (cx < self.nx)
-            for dy in offs:
-                cy = ij[:, 1] + dy
-                ok = okx & (cy >= 0) & (cy < self.ny)
-                base = (cx * self.ny + cy) * self.span
+        for dx in (-1, 0, 1):
+            for dy in (-1, 0, 1):
+                col, ok = self._column(ij[:, 0] + dx, ij[:, 1] + dy)
+                base = col * self.span
                 s = np.searchsorted(self.keys, base + zlo, side="left")
                 e = np.searchsorted(self.keys, base + zhi, side="right")
                 starts[:, k] = s
@@ -352,9 +364,9 @@ class _ColumnGrid:
         return qi, self.order[pos]
 
     def column_key(self, q: np.ndarray) -> np.ndarray:
-        """Sort key of points ``q`` (column, then z): an order with good memory locality."""
-        ij = np.clip(np.floor((q[:, :2] - self.lo[:2]) / self.w), -1, None).astype(np.int64)
-        return (ij[:, 0] * self.ny + ij[:, 1]) * self.span + (q[:, 2] - self.lo[2])
+        """A sort key of points ``q`` by column, then z: an order with good memory locality."""
+        ij = np.floor((q[:, :2] - self.lo[:2]) / self.w).astype(np.int64)
+        return (ij[:, 0] * self.ny + ij[:, 1]) * self.span + (q[:, 2] - self.lo[2]) / self.w
 
 
 def _pairs(tree: cKDTree, points: np.ndarray, radius: np.ndarray, p: float):
@@ -378,7 +390,7 @@ def _nearest_large(x: np.ndarray, r: np.ndarray, large: np.ndarray, query: np.nd
     rmax = float(rl.max())
     tol = _TIE_RTOL * 2.0 * rmax
     todo = np.arange(len(query))
-    k = min(8, len(large_idx))
+    k = min(4, len(large_idx))
     while len(todo):
         d, j = tree.query(x[query[todo]], k=k)
         d = d.reshape(len(todo), k)
@@ -487,9 +499,12 @@ def _frames(flow_direction, n: int, index: np.ndarray):
         raise ValueError(f"flow_direction must have shape (3,) or ({n}, 3), got shape {u.shape}")
     if not np.all(np.isfinite(u)):
         raise ValueError("flow_direction must be finite")
-    R = flow_frame(u) if len(u) else np.zeros((0, 3, 3))
-    single = len(R) == 0 or bool(np.all(np.abs(R - R[:1]) <= 1e-14))
-    return R, single
+    if len(u) == 0:
+        return np.zeros((0, 3, 3)), True
+    if np.all(u == u[0]):  # one direction for all: one rotation
+        return np.broadcast_to(flow_frame(u[0]), (len(u), 3, 3)), True
+    R = flow_frame(u)
+    return R, bool(np.all(np.abs(R - R[:1]) <= 1e-14))
 
 
 def _boxes(x, r, large, idx, flow_direction, box_size, length_scale, nearest=True):
@@ -504,7 +519,8 @@ def _boxes(x, r, large, idx, flow_direction, box_size, length_scale, nearest=Tru
     sums = _box_sums(x, r, large, idx, side, R[0] if single and len(R) else R, single)
     off = np.full((len(idx), 3), np.nan)
     if np.any(has):
-        off[has] = np.einsum("pab,pb->pa", R[has], x[idx[has]] - x[near[has]])
+        diff = x[idx[has]] - x[near[has]]
+        off[has] = diff @ R[0].T if single else np.einsum("pab,pb->pa", R[has], diff)
     return BoundingVolumes(
         index=idx,
         box_size=side,
