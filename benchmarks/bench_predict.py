@@ -143,7 +143,7 @@ def main(argv=None) -> int:
     rows = run(args.sizes, args.repeat, args.fines_per_pore, model)
     rows += run(args.sizes[-1:], args.repeat, args.fines_per_pore, model, targets="small")
     lines = [
-        "$ " + " ".join([Path(sys.executable).name, *sys.argv]),
+        "$ " + " ".join([os.path.relpath(sys.executable), *sys.argv]),
         f"# {platform.node()} {platform.machine()}, {os.cpu_count()} cores, load average "
         f"{os.getloadavg()[0]:.1f}; python {platform.python_version()}, numpy {np.__version__}; "
         f"float64 multiply {machine_speed():.2f} ns/element",

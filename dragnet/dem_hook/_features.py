@@ -31,6 +31,14 @@ Measures
     particles only. Offsets ``dx, dy, dz`` are rescaled to the model's cell side:
     ``offset × length_scale / L``.
 
+Neighbours
+    Large and small particles are searched separately, each with its own largest radius as the
+    margin. With one flow frame for all boxes (one pressure-gradient direction), candidates come
+    from a grid of (x, y) columns sorted by z in the flow frame (:class:`_ColumnGrid`, all
+    numpy); with per-particle frames, from ``cKDTree.query_ball_point`` in the Euclidean ball
+    of radius half-diagonal + largest radius. Candidates are then filtered exactly. The nearest
+    large particle comes from ``cKDTree.query`` on the large particles.
+
 Positions are used as given: no periodic images are added (a periodic DEM cell must pass the
 images of the particles near its boundary).
 """
