@@ -462,6 +462,7 @@ def test_small_without_large_particle():
     r = np.array([1e-4, 2e-4])
     F, info = predict_drag(x, r, (0, -1.0, 0), model=LinearModel(), small=[0, 1], return_info=True)
     assert info.n_no_large == 2 and info.n_network == 0 and info.n_large == 0
+    assert info.n_out_of_range == 2 and not any(info.out_of_range.values())
     # each is alone in its box (side 2 d): CGM-S share 1, F = |∇p| L³
     np.testing.assert_allclose(F[:, 1], 1.0 * (4 * r) ** 3, rtol=1e-12)
     with pytest.raises(ValueError, match="no large particle"):

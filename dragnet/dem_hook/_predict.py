@@ -39,7 +39,8 @@ class DragInfo:
         Small particles with at least one input outside the training range (tolerance
         included); they got CGM-S (``"cgm_s"``) or clipped inputs (``"clip"``).
     out_of_range : dict of str to int
-        Per input name, the small particles for which it is out of range.
+        Per input name, the small particles (with a large neighbour) for which it is out of
+        range.
     n_no_large : int
         Small particles without a large particle in the assembly (no d/D, no offsets): they get
         CGM-S under every policy but ``"raise"``; included in ``n_out_of_range``.
@@ -212,7 +213,7 @@ def predict_drag(
     names, in_lo, in_hi, length_scale = _check_model(model)
     gnorm = np.linalg.norm(g, axis=1)
     flow = -g  # fluid flows down the gradient and drags the particles with it
-    unit = flow / np.where(gnorm > 0, gnorm, 1.0)[:, None]
+    unit = flow / np.where(gnorm > 0, gnorm, 1.0)[:, None] + 0.0  # + 0.0: no -0.0
     forces = np.zeros((n, 3))
     timings = {}
 
@@ -227,12 +228,12 @@ def predict_drag(
 
     pad = tol * (in_hi - in_lo)
     finite = np.isfinite(X)
-    bad = ~finite | (X < in_lo - pad) | (X > in_hi + pad)
-    bad[~has] = True  # no large particle: d/D and offsets undefined
+    bad = (~finite | (X < in_lo - pad) | (X > in_hi + pad)) & has[:, None]
     per_feature = {nm: int(c) for nm, c in zip(names, bad.sum(axis=0), strict=True)}
-    row_bad = bad.any(axis=1)
+    row_bad = bad.any(axis=1) | ~has  # no large particle: d/D and offsets undefined
     if out_of_range == "raise" and np.any(row_bad):
-        i, k = np.argwhere(bad)[0]
+        i = int(np.flatnonzero(row_bad)[0])
+        k = int(np.argmax(bad[i]))
         what = (
             "has no large particle in the assembly"
             if not has[i]
