@@ -39,9 +39,10 @@ _CHUNK = 32768
 
 
 def _corner_unit(a: np.ndarray, b: np.ndarray, c: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Volume and surface of the unit ball in ``{x > a, y > b, z > c}``.
+    """Volume and surface of the unit ball in ``{x > a, y > b, z > c}`` (the corner piece K).
 
-    Requires ``a >= b >= c >= 0``, ``a > 0`` and ``a² + b² + c² < 1``.
+    Requires ``a, b, c >= 0``, ``(a, b) != (0, 0)`` (then atan2(a, b) + atan2(b, a) = π/2) and
+    ``a² + b² + c² < 1``; the result is symmetric in the three thresholds.
     """
     a2, b2, c2 = a * a, b * b, c * c
     zm = np.sqrt(np.maximum(1.0 - a2 - b2, 0.0))
@@ -76,7 +77,10 @@ def _corner_unit(a: np.ndarray, b: np.ndarray, c: np.ndarray) -> tuple[np.ndarra
 
 
 def _edge_unit(a: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """:func:`_corner_unit` for ``c = 0`` (two planes), with 4 instead of 10 arctangents."""
+    """:func:`_corner_unit` for ``c = 0`` (two planes), with 4 instead of 10 arctangents.
+
+    Requires ``(a, b) != (0, 0)``; gives 0 when ``a² + b² >= 1``.
+    """
     zm = np.sqrt(np.maximum(1.0 - a * a - b * b, 0.0))
     t_zb = np.arctan2(zm, b)
     t_za = np.arctan2(zm, a)
