@@ -233,6 +233,24 @@ def test_geometry_symmetries_and_scaling():
     assert ao.sum() == pytest.approx(4 * math.pi * 0.9**2, rel=1e-13)
 
 
+def test_centred_box_fast_path_matches_general_on_degenerate_cases():
+    from dragnet.dem_hook._geometry import _cut_centred_unit
+
+    # centres on faces, edges and corners of the box, tangent spheres, exact 0 and 1 distances
+    vals = np.array([0.0, 0.5, 1.0, 1.5, 2.0, 2.5, 3.0, 0.3, 1.7])
+    hh = np.array([1.0, 1.5, 2.0])
+    u = np.array(np.meshgrid(vals, vals, vals, hh, indexing="ij")).reshape(4, -1)
+    ax, ay, az, h = u
+    touching = np.maximum(np.maximum(ax, ay), az) < h + 1.0
+    ax, ay, az, h = ax[touching], ay[touching], az[touching], h[touching]
+    v, a = _cut_centred_unit(ax, ay, az, h)
+    c = np.stack([ax, ay, az], axis=1)
+    vr, ar = sphere_box_volume_area(c, 1.0, -h[:, None] * np.ones(3), h[:, None] * np.ones(3))
+    np.testing.assert_allclose(v, vr, rtol=0, atol=1e-14)
+    np.testing.assert_allclose(a, ar, rtol=0, atol=1e-13)
+    assert np.all(v >= -1e-15) and np.all(v <= 4 / 3 * math.pi + 1e-14)
+
+
 @pytest.mark.parametrize(
     "kw, match",
     [

@@ -210,7 +210,8 @@ def _prepare(centers, radii, lower, upper):
         if arr.ndim == 0 or arr.shape[-1] != 3:
             raise ValueError(f"{name} must have shape (..., 3) in m, got shape {arr.shape}")
         if not np.all(np.isfinite(arr)):
-            raise ValueError(f"{name} must be finite, got {arr[~np.isfinite(arr)].ravel()[0]!r}")
+            bad = float(arr[~np.isfinite(arr)].ravel()[0])
+            raise ValueError(f"{name} must be finite (m), got {bad!r}")
     if not np.all(np.isfinite(r)) or np.any(r <= 0):
         bad = r[~(np.isfinite(r) & (r > 0))].ravel()[0]
         raise ValueError(f"radii must be finite and > 0 m, got {float(bad)!r}")

@@ -120,7 +120,7 @@ def _check_model(model):
         raise ValueError("model.input_min / input_max must have one entry per feature name")
     ls = float(model.length_scale)
     if not (math.isfinite(ls) and ls > 0):
-        raise ValueError(f"model.length_scale={model.length_scale!r} must be finite and > 0 m")
+        raise ValueError(f"model.length_scale={ls!r} must be finite and > 0 m")
     return names, lo, hi, ls
 
 
