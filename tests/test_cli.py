@@ -90,18 +90,21 @@ def test_mesh_json():
 
 
 @pytest.mark.fem
-def test_demo_one_packing_json():
-    r = run("demo", "--packing", "BCC", "--json")
-    assert r.returncode == 0, r.stderr
-    recs = json.loads(r.stdout)
-    assert isinstance(recs, list) and len(recs) == 1
-    rec = recs[0]
-    assert rec["packing"] == "BCC" and rec["resolution"] == "coarse"
-    assert rec["porosity_design"] > rec["porosity_analytic"]  # the necks add solid
-    assert rec["porosity_mesh"] == pytest.approx(rec["porosity_analytic"], rel=5e-3)
-    assert {"small", "body", "inlet", "fluid"} <= set(rec["physical_groups"])
-    assert rec["mesh"]["n_cells"] > 1000 and 0 < rec["cgm_v"] < rec["cgm_s"] < 1
-    assert set(rec["timings_s"]) == {"geometry", "mesh"}
+@pytest.mark.slow
+def test_demo_runs_the_chain(tmp_path):
+    # the main job at its smallest: 12 FEM cases -> dataset -> network -> predict_drag
+    r = run("demo", "--cases", "4", "--out", str(tmp_path), "--json", timeout=1200)
+    assert r.returncode == 0, r.stderr[-3000:]
+    s = json.loads(r.stdout)
+    assert s["dataset"]["ok"] == s["dataset"]["cases"] == 12
+    assert s["training"]["rows"] == 12
+    p = s["predict_drag"]
+    for k in ("demo_model", "shipped_model"):
+        m = p[k]
+        assert m["n_network"] + m["n_out_of_range"] == p["fines"]
+        assert m["total_fines_drag_N"] > 0  # along -grad p, i.e. +y
+    assert (tmp_path / "demo.png").stat().st_size > 10_000
+    assert (tmp_path / "model.npz").is_file() and (tmp_path / "dataset.csv").is_file()
 
 
 @pytest.mark.parametrize(
@@ -126,7 +129,7 @@ def test_demo_one_packing_json():
         ),
         (["mesh", "--packing", "SC", "--d", "0.001"], "--d and --pos are required"),
         (["mesh", *SC_ARGS, "--resolution", "medium"], "invalid choice: 'medium'"),
-        (["demo", "--packing", "HCP"], "--packing='HCP'"),
+        (["demo", "--cases", "2"], "--cases=2 must be >= 4"),
     ],
     ids=[
         "negative-d",
@@ -136,7 +139,7 @@ def test_demo_one_packing_json():
         "skeleton-radius",
         "missing-pos",
         "resolution",
-        "demo-packing",
+        "demo-cases",
     ],
 )
 def test_bad_input_exits_2_with_one_line(args, needle):
