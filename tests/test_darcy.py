@@ -218,3 +218,23 @@ def test_seepage_column_kozeny_carman_per_cell():
         np.vstack([pos, [[D, D, -D]]]), np.r_[r, d / 2], [len(pos)]
     )
     np.testing.assert_array_equal(out, [[0.0, 0.0, 0.0]])
+
+
+def test_mirror_and_periodic_images_continue_an_sc_lattice():
+    from dragnet.coupling import MirrorImages, PeriodicImages
+
+    D = 3e-3
+    lat = sc_lattice(2, 2, 2, D)
+    r = np.full(len(lat), D / 2)
+    big = sc_lattice(6, 6, 2, D) - [2 * D, 2 * D, 0]
+    for cls in (MirrorImages, PeriodicImages):
+        p, ri, src = cls((0, 0), (2 * D, 2 * D), axes=(0, 1))(lat, r)
+        assert len(p) == len(big) - len(lat) and np.all(ri == D / 2)
+        allp = np.round(np.vstack([lat, p]) / D, 9)
+        assert sorted(map(tuple, allp)) == sorted(map(tuple, np.round(big / D, 9)))
+        np.testing.assert_allclose(lat[src, 2], p[:, 2])
+    # with a margin only the spheres near a wall are imaged
+    p, _, src = MirrorImages(0.0, 2 * D, axes=(0,), margin=0.6 * D)(lat, r)
+    assert len(p) == len(lat)
+    np.testing.assert_allclose(np.unique(p[:, 0]), [-0.5 * D, 2.5 * D])
+    assert len(MirrorImages(0.0, 2 * D, axes=(0,), margin=0.4 * D)(lat, r)[0]) == 0

@@ -5,6 +5,8 @@
   (eqs. 3.6, 4.7); :func:`layered_column_head` is the exact series solution;
 - :class:`SeepageColumn`: both, with Kozeny–Carman K (eq. 4.8), as the flow provider of a
   Darcy–DEM loop; :class:`UniformFlow` for prescribed fields;
+- :class:`MirrorImages`, :class:`PeriodicImages`: neighbour-only images across lateral walls
+  or periodic boundaries for the box inputs of ``predict_drag``;
 - :class:`FluidForces`: drag (Stokes, CGM-V, CGM-S per cell, or the network via
   :func:`dragnet.dem_hook.predict_drag`) plus buoyancy on DEM spheres.
 
@@ -31,6 +33,7 @@ from ._forces import (
     cell_cgm_v_drag,
     stokes_drag,
 )
+from ._images import MirrorImages, PeriodicImages
 
 __all__ = [
     "LAWS",
@@ -40,6 +43,8 @@ __all__ = [
     "FluidForces",
     "ForceContext",
     "LocalFlow",
+    "MirrorImages",
+    "PeriodicImages",
     "SeepageColumn",
     "UniformFlow",
     "bin_spheres",

@@ -155,7 +155,12 @@ class FluidForces:
         Network for ``law="network"`` (``predict_drag``'s ``model``; its default if None).
     predict_kwargs : dict, optional
         Further keyword arguments of ``predict_drag`` (``small_threshold``, ``box_size``,
-        ``out_of_range``).
+        ``out_of_range``); ``targets`` is set to the dynamic spheres.
+    images : callable, optional
+        ``images(positions, radii) -> (positions, radii, source)`` of neighbour-only spheres
+        added for ``"network"`` (e.g. :class:`~dragnet.coupling.MirrorImages` for walls,
+        :class:`~dragnet.coupling.PeriodicImages`), so that the boxes of ``predict_drag`` near
+        a lateral boundary see the continued skeleton.
     """
 
     def __init__(
@@ -170,6 +175,7 @@ class FluidForces:
         force_scale: float = 1.0,
         model=None,
         predict_kwargs: dict | None = None,
+        images: Callable | None = None,
     ):
         if not callable(law) and law not in LAWS:
             raise ValueError(f"unknown drag law {law!r}: one of {LAWS} or a callable")
@@ -181,6 +187,7 @@ class FluidForces:
         self.force_scale = float(force_scale)
         self.model = model
         self.predict_kwargs = dict(predict_kwargs or {})
+        self.images = images
         self._predict = None
         if law == "network":
             try:
@@ -228,10 +235,13 @@ class FluidForces:
         elif law == "cgm_s":
             f = cell_cgm_s_drag(rd, ctx.local())
         elif law == "network":
-            grad = self.flow.local(pos).driving_gradient
-            f = np.asarray(
-                self._predict(pos, rad, grad, model=self.model, **self.predict_kwargs), dtype=float
-            )[dyn]
+            p_all, r_all = pos, rad
+            if self.images is not None:
+                p_img, r_img, _ = self.images(pos, rad)
+                p_all, r_all = np.vstack([pos, p_img]), np.concatenate([rad, r_img])
+            grad = self.flow.local(p_all).driving_gradient
+            kw = {**self.predict_kwargs, "targets": dyn, "model": self.model}
+            f = np.asarray(self._predict(p_all, r_all, grad, **kw), dtype=float)[dyn]
         else:
             f = np.asarray(law(ctx), dtype=float)
         if f.shape != (len(dyn), 3):

@@ -81,8 +81,9 @@ class DragCoupling:
         Water density and viscosity.
     force_scale : float
         Factor on every fluid force (density scaling: the factor on the densities).
-    model, predict_kwargs
-        For ``law="network"``: ``predict_drag``'s ``model`` and other keyword arguments.
+    model, predict_kwargs, images
+        For ``law="network"``: ``predict_drag``'s ``model`` and other keyword arguments, and
+        neighbour-only images across lateral boundaries (:class:`dragnet.coupling.FluidForces`).
     on_state : callable, optional
         ``on_state(coupling, positions) -> ids to erase or None``, called after each read with
         the positions of :attr:`sphere_ids`; erased bodies are dropped before the forces.
@@ -104,6 +105,7 @@ class DragCoupling:
         force_scale: float = 1.0,
         model=None,
         predict_kwargs: dict | None = None,
+        images: Callable | None = None,
         on_state: Callable | None = None,
         wrap_periodic: bool = False,
     ):
@@ -126,6 +128,7 @@ class DragCoupling:
             force_scale=force_scale,
             model=model,
             predict_kwargs=predict_kwargs,
+            images=images,
         )
         self._ids_wanted = None if ids is None else set(int(i) for i in ids)
         self.on_state = on_state
