@@ -22,7 +22,7 @@ import importlib
 from typing import TYPE_CHECKING
 
 if TYPE_CHECKING:  # pragma: no cover - for linters and type checkers
-    from ._data import FEATURES, TARGET, TrainingData, read_training_csv
+    from ._data import FEATURES, STUDY_FEATURES, TARGET, TrainingData, read_training_csv
     from ._estimator import DragNetRegressor, TrainingHistory, random_split
     from ._evaluate import (
         BAND_EDGES,
@@ -58,6 +58,7 @@ if TYPE_CHECKING:  # pragma: no cover - for linters and type checkers
 __all__ = [
     "BAND_EDGES",
     "FEATURES",
+    "STUDY_FEATURES",
     "FORMAT_VERSION",
     "INPUT_RANGE",
     "TARGET",
@@ -114,7 +115,9 @@ _WHERE = {
         "_model",
     ),
     **dict.fromkeys(("forward", "nguyen_widrow"), "_network"),
-    **dict.fromkeys(("FEATURES", "TARGET", "TrainingData", "read_training_csv"), "_data"),
+    **dict.fromkeys(
+        ("FEATURES", "STUDY_FEATURES", "TARGET", "TrainingData", "read_training_csv"), "_data"
+    ),
     **dict.fromkeys(("DragNetRegressor", "TrainingHistory", "random_split"), "_estimator"),
     **dict.fromkeys(
         (

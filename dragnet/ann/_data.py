@@ -12,10 +12,26 @@ from pathlib import Path
 
 import numpy as np
 
-__all__ = ["FEATURES", "TARGET", "TrainingData", "read_training_csv", "case_ids_sha256"]
+__all__ = [
+    "DERIVED",
+    "FEATURES",
+    "STUDY_FEATURES",
+    "TARGET",
+    "TrainingData",
+    "read_training_csv",
+    "case_ids_sha256",
+]
 
-#: The study's 7 inputs, in order (columns of the dataset CSV).
-FEATURES = ("cgm_v", "cgm_s", "d_over_D", "porosity", "dx", "dy", "dz")
+#: The study's seven inputs (SPEC §4): CGM-V, CGM-S, d/D, porosity and the signed offsets.
+STUDY_FEATURES = ("cgm_v", "cgm_s", "d_over_D", "porosity", "dx", "dy", "dz")
+#: The default inputs: the study's, with the offsets' magnitudes. The drag along the flow is
+#: even in each offset (the cubic cells are mirror symmetric through every lattice centre, and
+#: Stokes flow is reversible, which covers the flow direction too), while the Table 5.1 grid
+#: samples one sign only (e.g. SC x >= L/2): with signed offsets a DEM particle on the other
+#: side would fall outside the training range.
+FEATURES = ("cgm_v", "cgm_s", "d_over_D", "porosity", "abs_dx", "abs_dy", "abs_dz")
+#: Inputs computed from a CSV column: name -> (column, function).
+DERIVED = {f"abs_{c}": (c, abs) for c in ("dx", "dy", "dz")}
 #: The target column: resolved drag share F_y / (dP L^2).
 TARGET = "fem_drag"
 
@@ -109,7 +125,9 @@ def read_training_csv(
         raise ValueError(f"{path}: not a readable CSV file: {err}") from None
     extra = ("cgm_v", "cgm_s", "d_over_D", "porosity", "d", "x", "y", "z", "L")
     needed = ["case_id", "status", *features, target]
-    missing = [c for c in needed if c not in header]
+    missing = [
+        c for c in needed if c not in header and not (c in DERIVED and DERIVED[c][0] in header)
+    ]
     if missing:
         raise ValueError(f"{path}: missing columns {', '.join(missing)}")
     X, y, ids, pack, cols, lengths = [], [], [], [], {c: [] for c in extra if c in header}, []
@@ -118,7 +136,10 @@ def read_training_csv(
         if row.get("status") != "ok":
             skipped += 1
             continue
-        xs = [_float(row[c]) for c in features]
+        xs = [
+            _float(row[c]) if c in row else DERIVED[c][1](_float(row[DERIVED[c][0]]))
+            for c in features
+        ]
         t = _float(row[target])
         if not (all(math.isfinite(v) for v in xs) and math.isfinite(t)):
             skipped += 1

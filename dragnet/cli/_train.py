@@ -47,7 +47,9 @@ def register(subparsers) -> argparse.ArgumentParser:
     p.add_argument(
         "--features",
         default=None,
-        help="comma-separated input columns (default: cgm_v,cgm_s,d_over_D,porosity,dx,dy,dz)",
+        help="comma-separated input columns, or abs_dx/abs_dy/abs_dz for offset magnitudes "
+        "(default: cgm_v,cgm_s,d_over_D,porosity,abs_dx,abs_dy,abs_dz; the study's: "
+        "cgm_v,cgm_s,d_over_D,porosity,dx,dy,dz)",
     )
     p.add_argument("--quiet", action="store_true", help="no per-epoch progress on stderr")
     p.add_argument("--json", action="store_true", help="print a JSON summary on stdout only")

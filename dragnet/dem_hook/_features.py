@@ -162,6 +162,9 @@ class BoundingVolumes:
             "dx": off[:, 0],
             "dy": off[:, 1],
             "dz": off[:, 2],
+            "abs_dx": np.abs(off[:, 0]),
+            "abs_dy": np.abs(off[:, 1]),
+            "abs_dz": np.abs(off[:, 2]),
             "porosity_skeleton": self.porosity_skeleton,
         }
 
