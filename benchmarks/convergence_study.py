@@ -30,7 +30,8 @@ CASES = [
     ("SC-mid", "SC", 1.0e-3, (0.0055, 0.006, 0.0055)),
     ("BCC-open-dmin", "BCC", 1e-4, (0.005, 0.001, 0.001)),
     ("BCC-dmax", "BCC", 1.6e-3, (0.005, 0.001, 0.001)),
-    ("BCC-constriction", "BCC", 5e-4, (0.003, 0.005, 0.001)),
+    # a throat: the third-nearest sphere surface 1.15 mm away (the tightest d = 0.5 mm grid case)
+    ("BCC-constriction", "BCC", 5e-4, (0.002, 0.009, 0.005)),
     ("FCC-open-dmin", "FCC", 1e-4, (0.005, 0.005, 0.005)),
     ("FCC-dmax", "FCC", 1.1e-3, (0.005, 0.005, 0.005)),
     ("FCC-tetra", "FCC", 4e-4, (0.0025, 0.0025, 0.0025)),
