@@ -1,0 +1,70 @@
+"""The committed datasets: schema, provenance, physics bounds, and completeness."""
+
+import math
+from pathlib import Path
+
+import pytest
+
+from dragnet.dataset import COLUMNS, grid_cases, random_cases, read_dataset_csv
+
+DATA = Path(__file__).resolve().parent.parent / "data"
+GRID = {c.case_id: c for c in grid_cases("all", clearance=2e-5)}
+
+
+def _rows(name):
+    path = DATA / name
+    assert path.is_file(), f"{path} is not committed"
+    with open(path, newline="") as f:
+        header = f.readline().strip().split(",")
+    assert header == list(COLUMNS)
+    return read_dataset_csv(path)
+
+
+@pytest.mark.parametrize("name", ["table51.csv", "random_holdout.csv"])
+def test_committed_dataset_rows(name):
+    rows = _rows(name)
+    assert rows, f"{name} is empty"
+    ids = [r["case_id"] for r in rows]
+    assert len(set(ids)) == len(ids)
+    for r in rows:
+        assert r["status"] == "ok", (r["case_id"], r["error"])
+        assert r["resolution"] == "production" and r["mode"] == "cell"
+        # the variational forces balance dP L^2 to solver tolerance (MUMPS ~1e-7; the first
+        # 83 BCC cases were solved by MINRES at rtol 1e-10 in the preconditioned norm: up to
+        # 4e-5); the surface integral to the mesh's discretisation error (0.7-1.3 %, README)
+        tol = 1e-6 if "mumps" in r["solver"] else 1e-4
+        assert r["balance_error_variational"] < tol, r["case_id"]
+        assert r["balance_error"] < 0.02, r["case_id"]
+        assert 0 < r["fem_drag"] < 1 and math.isfinite(r["fem_fy"])
+        assert r["fem_drag"] == pytest.approx(r["fem_fy"] / (r["dp"] * r["L"] ** 2), rel=1e-12)
+        assert r["residual"] < 1e-8 and r["n_dofs"] > 0
+
+
+def test_table51_cases_are_grid_cases():
+    for r in _rows("table51.csv"):
+        c = GRID[r["case_id"]]
+        assert (r["packing"], r["d"], r["x"], r["y"], r["z"]) == pytest.approx(
+            (c.packing, c.d, c.x, c.y, c.z)
+        )
+
+
+def test_holdout_is_off_grid_and_from_the_seeded_draw():
+    rows = _rows("random_holdout.csv")
+    want = set()
+    for i, pk in enumerate(("SC", "BCC", "FCC")):
+        want |= {c.case_id for c in random_cases(100, pk, seed=1 + i, clearance=2e-5)}
+    ids = {r["case_id"] for r in rows}
+    assert ids <= want and not ids & set(GRID)
+
+
+_N51 = len(_rows("table51.csv")) if (DATA / "table51.csv").is_file() else 0
+_NHO = len(_rows("random_holdout.csv")) if (DATA / "random_holdout.csv").is_file() else 0
+
+
+@pytest.mark.xfail(
+    _N51 < len(GRID) or _NHO < 300,
+    reason=f"sweeps still running: table51 {_N51}/{len(GRID)}, holdout {_NHO}/300",
+    strict=False,
+)
+def test_datasets_are_complete():
+    assert _N51 == len(GRID) and _NHO >= 300
