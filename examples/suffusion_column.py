@@ -244,7 +244,11 @@ def run(cfg: Config, law: str, out: Path) -> dict:
         "remaining_mass_kg": mass_rem,
         "eroded_fraction": n_er / len(fine_ids),
         "count_balance": len(fine_ids) - n_er - n_rem,
-        "mass_balance_rel": abs(mass0 - mass_er - mass_rem) / mass0,
+        # one exactly rounded sum over the same fines: exact when nothing is lost or doubled
+        "mass_balance_rel": abs(
+            mass0 - math.fsum([e[2] for e in eroded] + [b.state.mass for b in remaining])
+        )
+        / mass0,
         "porosity_initial": porosity0.tolist(),
         "porosity_final": column.bins.porosity.tolist(),
         "skeleton_porosity": 1 - math.pi / 6,
@@ -331,7 +335,7 @@ def main(argv=None) -> int:
             f"{np.round(s['porosity_final'], 3).tolist()}; {s['dem_steps']} steps, "
             f"{s['wall_time']:.1f} s wall; {s['csv']}, {s['png']}"
         )
-    ok = s["count_balance"] == 0 and s["mass_balance_rel"] < 1e-12
+    ok = s["count_balance"] == 0 and s["mass_balance_rel"] == 0
     return 0 if ok else 1
 
 

@@ -140,7 +140,7 @@ def _check_suffusion(s, out, min_rows=5):
     assert n0 > 1000
     assert s["count_balance"] == 0
     assert s["eroded_count"] + s["remaining_count"] == n0
-    assert s["mass_balance_rel"] <= 1e-12
+    assert s["mass_balance_rel"] == 0  # one fsum over eroded + remaining fines
     assert s["eroded_mass_kg"] + s["remaining_mass_kg"] == pytest.approx(
         s["initial_mass_kg"], rel=1e-12
     )
