@@ -97,6 +97,7 @@ def test_drag_coupling_adapter(tmp_path):
                 "dyn": cp.dynamic_ids.tolist(), "spheres": cp.sphere_ids.tolist(),
                 "va": list(O.bodies[a].state.vel), "vb": list(O.bodies[b].state.vel),
                 "permF_b": list(O.forces.permF(b)), "stats_calls": cp.stats["calls"],
+                "read_axes": list(cp.read_axes), "pos": cp.last_positions.tolist(),
             }
             cp.erase([b])
             O.step(); O.step(); O.step()
@@ -124,6 +125,7 @@ def test_drag_coupling_adapter(tmp_path):
     buoy = 1000 * 9.81 * 4 / 3 * math.pi * 1e-12
     assert s["permF_b"] == pytest.approx([1e-9, 0, buoy], rel=1e-12)
     assert m_b > 0 and s["stats_calls"] == 4
+    assert s["read_axes"] == [0, 1, 2] and s["pos"][2] == [2, 0, 0]
     assert s["dyn_after"] == [0] and s["erased"] == [1] and s["last_forces_shape"] == [1, 3]
     assert s["n_engines"] == 2
 

@@ -5,7 +5,8 @@ by default first in ``O.engines`` so that the forces it sets act in the same ste
 
 1. reads the positions of every sphere in bulk, with ``utils.coordsAndDisplacements`` (one C++
    loop per coordinate: about 0.2 µs per sphere, against 6–9 µs for per-body ``b.state.pos``
-   converted to numpy); radii, ids and the ``dynamic`` flags are read once and kept;
+   converted to numpy; the per-cell CGM laws need only the column axis, so only it is read);
+   radii, ids and the ``dynamic`` flags are read once and kept;
 2. reads the velocities of the forced spheres only if the law needs them (``"stokes"``);
 3. lets a callback remove bodies (e.g. fines that left through the outlet);
 4. updates the flow provider (e.g. :class:`dragnet.coupling.SeepageColumn`: binning,
@@ -89,6 +90,10 @@ class DragCoupling:
         the positions of :attr:`sphere_ids`; erased bodies are dropped before the forces.
     wrap_periodic : bool
         In a periodic scene, wrap positions into the cell (orthogonal cells) before use.
+    read_axes : tuple of int, optional
+        Coordinates to read (one bulk call each); the others are NaN. Default: only the column
+        axis for the per-cell laws ``"cgm_v"``/``"cgm_s"`` with a flow provider that has an
+        ``axis`` (:class:`dragnet.coupling.SeepageColumn`), all three otherwise.
 
     Attributes
     ----------
@@ -119,6 +124,7 @@ class DragCoupling:
         images: Callable | None = None,
         on_state: Callable | None = None,
         wrap_periodic: bool = False,
+        read_axes: tuple[int, ...] | None = None,
     ):
         from dragnet.coupling import FluidForces
 
@@ -144,6 +150,13 @@ class DragCoupling:
         self._ids_wanted = None if ids is None else set(int(i) for i in ids)
         self.on_state = on_state
         self.wrap_periodic = bool(wrap_periodic)
+        if read_axes is None:
+            axis = getattr(self.forces.flow, "axis", None)
+            per_cell = law in ("cgm_v", "cgm_s") and axis is not None
+            read_axes = (int(axis),) if per_cell else (0, 1, 2)
+        self.read_axes = tuple(sorted(int(a) for a in read_axes))
+        if not self.read_axes or any(a not in (0, 1, 2) for a in self.read_axes):
+            raise ValueError(f"read_axes must be a non-empty subset of (0, 1, 2), got {read_axes}")
         self.runner = None
         self.name = f"_dragnet_coupling_{next(_COUNTER)}"
         self.stats = {
@@ -235,16 +248,20 @@ class DragCoupling:
     # -- state ----------------------------------------------------------------------------
 
     def read_positions(self) -> np.ndarray:
-        """Centres of :attr:`sphere_ids`, (N, 3) [m], in one bulk read."""
+        """Centres of :attr:`sphere_ids`, (N, 3) [m]: one bulk read per axis of ``read_axes``.
+
+        Coordinates not in ``read_axes`` are NaN.
+        """
         y = self._yade
         cd = y.utils.coordsAndDisplacements
-        cols = [cd(a)[0] for a in range(3)]
+        axes = self.read_axes
+        cols = [cd(a)[0] for a in axes]
         if len(cols[0]) != len(self._all_ids):  # bodies added or erased behind our back
             self.refresh()
-            cols = [cd(a)[0] for a in range(3)]
-        pos = np.empty((len(self._all_ids), 3))
-        for a in range(3):
-            pos[:, a] = cols[a]
+            cols = [cd(a)[0] for a in axes]
+        pos = np.full((len(self._all_ids), 3), np.nan)
+        for a, col in zip(axes, cols, strict=True):
+            pos[:, a] = col
         pos = pos[self._sph]
         if self.wrap_periodic and y.O.periodic:
             pos = np.mod(pos, np.asarray(tuple(y.O.cell.size)))
