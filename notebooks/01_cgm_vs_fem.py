@@ -78,18 +78,22 @@ for p in packings:
         print(f"{p} CGM-{w.upper()}: usable at d/D = {ok if ok else 'none'}")
 
 # %% [markdown]
-# The claims the figure supports, checked on the data (the assertions follow the data):
-# CGM-V underestimates the median FEM drag of the small sphere at every size below
-# d/D = 0.2 (in all three packings): a volume share ∝ d³ cannot follow a drag ∝ d.
-# CGM-S (∝ d²) is closer but still drifts: its ratio to the median FEM drag grows with d/D.
+# These claims are checked on the data, and the assertions follow the data:
+#
+# - Below d/D = 0.44, the study's limit for the coarse-grid method, CGM-V underestimates the
+#   median FEM drag at every size in all three packings. It is never within ±25 % there,
+#   because a volume share ∝ d³ cannot follow a drag that grows roughly ∝ d.
+# - CGM-S (∝ d²) is closer than CGM-V at every size below 0.44, but it still underestimates
+#   the smallest SC spheres by more than half.
+# - In SC, the CGM-S/FEM ratio grows with d/D (fitted power > 0).
 
 # %%
-small = summary[summary.d_over_D < 0.2]
-assert (small.ratio_v < 1).all(), small[small.ratio_v >= 1]
-assert (small.ratio_v < small.ratio_s).all()
-for p in packings:
-    s = summary[summary.packing == p].sort_values("d_over_D")
-    if len(s) >= 3:
-        slope = np.polyfit(np.log(s.d_over_D), np.log(s.ratio_s), 1)[0]
-        print(f"{p}: CGM-S / median FEM ~ (d/D)^{slope:.2f}")
-        assert slope > 0
+below = summary[summary.d_over_D < 0.44]
+assert len(below) >= 10
+assert (below.ratio_v < 1 - TOL).all(), below[below.ratio_v >= 1 - TOL]
+assert (below.ratio_v < below.ratio_s).all()
+sc = summary[summary.packing == "SC"].sort_values("d_over_D")
+assert sc.ratio_s.iloc[0] < 0.5 and sc.n.iloc[0] >= 10
+slope = np.polyfit(np.log(sc.d_over_D), np.log(sc.ratio_s), 1)[0]
+print(f"SC: CGM-S / median FEM ~ (d/D)^{slope:.2f}")
+assert slope > 0

@@ -56,7 +56,7 @@ gap = 1 - plane.faxen / plane.fem_drag
 print(f"max/min FEM drag over the plane: {spread:.1f}")
 print(f"Spearman rank correlation FEM vs Faxén: {rank:.3f}")
 print(f"Faxén below FEM by {gap.median():.1%} (median), {gap.min():.1%} .. {gap.max():.1%}")
-if len(plane) >= 10:
-    assert spread > 2
-    assert rank > 0.9
-    assert gap.median() > 0  # walls' reflections raise the drag above the free-flow value
+assert len(plane) >= 40  # of the plane's 60 grid positions
+assert spread > 2
+assert rank > 0.9
+assert gap.median() > 0  # walls' reflections raise the drag above the free-flow value
