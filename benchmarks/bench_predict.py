@@ -133,6 +133,12 @@ def main(argv=None) -> int:
     ap.add_argument("--repeat", type=int, default=3)
     ap.add_argument("--fines-per-pore", type=int, default=1)
     ap.add_argument("--out", type=Path, default=None, help="also write the report to this file")
+    ap.add_argument(
+        "--yade-hook",
+        action="store_true",
+        help="then run benchmarks/bench_yade_hook.py (the hook's share of a DEM step at N = 1e4 "
+        "fines, k = 10) in a subprocess: YADE stays out of this process",
+    )
     args = ap.parse_args(argv)
 
     model, what = bench_model()
@@ -164,6 +170,14 @@ def main(argv=None) -> int:
     if args.out:
         args.out.parent.mkdir(parents=True, exist_ok=True)
         args.out.write_text(text + "\n")
+    if args.yade_hook:
+        import subprocess
+
+        hook = Path(__file__).with_name("bench_yade_hook.py")
+        env = dict(os.environ, OMP_NUM_THREADS="1")
+        return subprocess.run(
+            [sys.executable, str(hook), "--fines", "10000", "--every", "10"], env=env
+        ).returncode
     return 0
 
 
