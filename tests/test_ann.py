@@ -505,3 +505,18 @@ def test_figures_are_written(tmp_path):
     ]
     for f in files:
         assert f.stat().st_size > 1000
+
+
+@pytest.mark.skipif(not TABLE51.is_file(), reason="no data/table51.csv")
+def test_evaluation_reports_the_faxen_baseline():
+    import csv
+
+    m = load_model()
+    data = read_training_csv(TABLE51, features=m.feature_names)
+    s = evaluate_model(m, data).sets["all"]
+    with open(TABLE51, newline="") as f:
+        col = {r["case_id"]: float(r["faxen"]) for r in csv.DictReader(f) if r["status"] == "ok"}
+    np.testing.assert_array_equal(s.predictions["faxen"], [col[c] for c in data.case_ids])
+    # Faxén (no wall reflections) is a lower bound of the resolved drag nearly everywhere
+    assert np.mean(s.predictions["faxen"] < s.y_true) > 0.9
+    assert set(s.metrics) == {"network", "cgm_v", "cgm_s", "faxen"}

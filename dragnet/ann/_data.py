@@ -123,7 +123,7 @@ def read_training_csv(
         rows = list(reader)
     except (UnicodeDecodeError, csv.Error) as err:
         raise ValueError(f"{path}: not a readable CSV file: {err}") from None
-    extra = ("cgm_v", "cgm_s", "d_over_D", "porosity", "d", "x", "y", "z", "L")
+    extra = ("cgm_v", "cgm_s", "faxen", "d_over_D", "porosity", "d", "x", "y", "z", "L")
     needed = ["case_id", "status", *features, target]
     missing = [
         c for c in needed if c not in header and not (c in DERIVED and DERIVED[c][0] in header)

@@ -182,7 +182,11 @@ def _predictions(model, data):
     missing = [c for c in ("cgm_v", "cgm_s", "d_over_D") if c not in cols]
     if missing:
         raise ValueError(f"{data.path}: missing columns {', '.join(missing)} for the evaluation")
-    return {"network": model.predict(data.X), "cgm_v": cols["cgm_v"], "cgm_s": cols["cgm_s"]}
+    out = {"network": model.predict(data.X), "cgm_v": cols["cgm_v"], "cgm_s": cols["cgm_s"]}
+    # the Faxén baseline (dragnet.faxen) when the dataset carries it
+    if "faxen" in cols and np.all(np.isfinite(cols["faxen"])):
+        out["faxen"] = cols["faxen"]
+    return out
 
 
 def evaluate_model(
