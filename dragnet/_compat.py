@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import importlib
 import importlib.metadata
+import sys
 from functools import lru_cache
 
 import numpy as np
@@ -69,6 +70,14 @@ def versions() -> dict[str, str]:
     """Versions of the numerical stack that are importable (provenance of every result)."""
     out = {}
     for mod in ("numpy", "scipy", "dolfinx", "gmsh", "petsc4py", "mpi4py", "torch"):
+        if mod == "torch" and mod not in sys.modules:
+            # importing torch costs ~1 s per solve process: read its installed metadata (the
+            # public version, as torch.__version__ gives it for Debian's build)
+            try:
+                out[mod] = importlib.metadata.version(mod).split("+")[0]
+            except Exception:  # noqa: BLE001 - not installed
+                pass
+            continue
         try:
             m = importlib.import_module(mod)
             out[mod] = str(getattr(m, "__version__", "?"))

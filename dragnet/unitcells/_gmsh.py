@@ -417,7 +417,8 @@ def generate_mesh(model, cell: UnitCell, mp: MeshParams | None = None) -> MeshSt
         model.mesh.generate(3)
     if mp.order == 2:
         model.mesh.setOrder(2)
-        n_fixed = _count_inverted(model)
+        bad = _inverted(model)
+        n_fixed = sum(len(b) for b in bad.values())
         if n_fixed:
             # Curving straight tetrahedra onto the spheres inverts a few thin ones near the
             # neck rims; an inverted cell breaks the discrete divergence theorem (a uniform
@@ -426,49 +427,57 @@ def generate_mesh(model, cell: UnitCell, mp: MeshParams | None = None) -> MeshSt
             # untangling costs ~20 s on a production SC mesh and aborts gmsh 4.13.
             log.info("%d inverted curved cells: straightening them", n_fixed)
             for _ in range(3):  # a straightened edge may rarely invert a neighbour
-                _straighten_inverted(model)
-                if not _count_inverted(model):
+                _straighten_inverted(model, bad)
+                bad = _inverted(model)
+                if not any(len(b) for b in bad.values()):
                     break
-            bad = _count_inverted(model)
-            if bad:
-                raise RuntimeError(f"{bad} curved cells remain inverted after optimisation")
+            n_bad = sum(len(b) for b in bad.values())
+            if n_bad:
+                raise RuntimeError(f"{n_bad} curved cells remain inverted after optimisation")
     else:
         n_fixed = 0
     wall = time.perf_counter() - t0
     return _mesh_stats(model, cell, mp.order, wall, n_fixed)
 
 
-def _count_inverted(model) -> int:
-    """Number of order-2 tetrahedra whose Jacobian determinant is ≤ 0 at a Gauss point."""
+def _inverted(model) -> dict[int, np.ndarray]:
+    """Per order-2 element type, the element positions whose Jacobian determinant is ≤ 0.
+
+    Sampled at a dense Gauss rule and the vertices (det J is a degree-3 polynomial).
+    """
     etypes, etags, _ = model.mesh.getElements(3)
-    n = 0
+    out = {}
     for et, tags in zip(etypes, etags, strict=True):
         if et != 11:
             continue
-        # a dense rule and the vertices: det J is a degree-3 polynomial
         pts, _ = model.mesh.getIntegrationPoints(et, "Gauss6")
         pts = np.concatenate([np.asarray(pts), [0, 0, 0, 1, 0, 0, 0, 1, 0, 0, 0, 1]])
         _, dets, _ = model.mesh.getJacobians(et, pts)
-        n += int(np.sum(np.asarray(dets).reshape(len(tags), -1).min(axis=1) <= 0))
-    return n
+        out[et] = np.flatnonzero(np.asarray(dets).reshape(len(tags), -1).min(axis=1) <= 0)
+    return out
+
+
+def _count_inverted(model) -> int:
+    """Number of order-2 tetrahedra whose Jacobian determinant is ≤ 0 at a Gauss point."""
+    return sum(len(b) for b in _inverted(model).values())
 
 
 _TET10_EDGES = ((0, 1), (1, 2), (2, 0), (3, 0), (3, 2), (3, 1))  # gmsh order of nodes 4..9
 
 
-def _straighten_inverted(model) -> int:
-    """Move the edge nodes of inverted order-2 tetrahedra to the edge midpoints."""
+def _straighten_inverted(model, bad: dict[int, np.ndarray] | None = None) -> int:
+    """Move the edge nodes of inverted order-2 tetrahedra to the edge midpoints.
+
+    ``bad`` is :func:`_inverted` of the current mesh (computed if not given).
+    """
+    bad = _inverted(model) if bad is None else bad
     etypes, etags, enodes = model.mesh.getElements(3)
     n = 0
     for et, tags, nodes in zip(etypes, etags, enodes, strict=True):
         if et != 11:
             continue
-        pts, _ = model.mesh.getIntegrationPoints(et, "Gauss6")
-        pts = np.concatenate([np.asarray(pts), [0, 0, 0, 1, 0, 0, 0, 1, 0, 0, 0, 1]])
-        _, dets, _ = model.mesh.getJacobians(et, pts)
-        bad = np.flatnonzero(np.asarray(dets).reshape(len(tags), -1).min(axis=1) <= 0)
         conn = np.asarray(nodes).reshape(len(tags), 10)
-        for e in bad:
+        for e in bad.get(et, ()):
             for k, (a, b) in enumerate(_TET10_EDGES):
                 xa = model.mesh.getNode(int(conn[e, a]))[0]
                 xb = model.mesh.getNode(int(conn[e, b]))[0]
