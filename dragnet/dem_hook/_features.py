@@ -428,10 +428,16 @@ def _box_sums(x, r, large, centre, side, R, single: bool):
     Large and small particles are searched in separate trees, each with its own radius margin.
     """
     m = len(centre)
-    out = np.zeros((5, m))
     if m == 0:
-        return out
+        return np.zeros((5, m))
     y = x @ R.T if single else x
+    if single:
+        from . import _ckernel  # here: importing the package loads no ctypes, builds nothing
+
+        lib = _ckernel.load()
+        if lib is not None:
+            return _ckernel.box_sums(lib, y, r, large, centre, 0.5 * side)
+    out = np.zeros((5, m))
     # the centred particle itself, at the centre of its box
     h_all = 0.5 * side
     own_v, own_a = _volume_area(

@@ -1,0 +1,224 @@
+"""The compiled box-sum kernel (``_kernel.c``): build on first use, find, load with ctypes.
+
+The shared library is named after a hash of the C source and the compiler flags,
+``_kernel-<sha12>.so``, so an edited source never loads a stale library. It is looked for, and
+built if missing, in the package directory when that is writable, else in the user cache
+(``$XDG_CACHE_HOME/dragnet`` or ``~/.cache/dragnet``). Building compiles into a temporary file
+next to the target and renames it into place (``os.replace``, atomic: two processes building at
+once both end with a complete library). Nothing is compiled at import: :func:`load` does it on
+the first call (``./run setup`` calls it once, ``python -m dragnet.dem_hook._ckernel``).
+
+``DRAGNET_KERNEL`` chooses the implementation of the box sums: ``auto`` (default: the C kernel
+if it can be built, else one warning and the numpy path), ``c`` (the C kernel or an error) or
+``numpy``. The compiler is ``$CC`` if set, else ``cc``, ``gcc`` or ``clang`` on ``PATH``.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import hashlib
+import logging
+import os
+import shutil
+import subprocess
+import sys
+import tempfile
+import threading
+from pathlib import Path
+
+import numpy as np
+
+__all__ = ["KernelUnavailable", "box_sums", "build", "kernel_mode", "library_path", "load"]
+
+log = logging.getLogger(__name__)
+
+SOURCE = Path(__file__).with_name("_kernel.c")
+#: No -march=native: the library must give the same results on every x86-64 / arm64 machine;
+#: -ffp-contract=off: no fused multiply-adds (clang contracts by default).
+CFLAGS = ("-O3", "-fPIC", "-shared", "-std=c99", "-ffp-contract=off")
+LIBS = ("-lm",)
+_ABI = 1
+_MODES = ("auto", "c", "numpy")
+
+_lock = threading.Lock()
+_state: dict = {"lib": None, "tried": False, "error": None}
+
+
+class KernelUnavailable(RuntimeError):
+    """The C kernel could not be built or loaded (raised only with ``DRAGNET_KERNEL=c``)."""
+
+
+def kernel_mode() -> str:
+    """``DRAGNET_KERNEL`` (``auto``, ``c`` or ``numpy``; default ``auto``)."""
+    v = os.environ.get("DRAGNET_KERNEL", "auto").strip().lower() or "auto"
+    if v not in _MODES:
+        raise ValueError(f"DRAGNET_KERNEL={v!r} must be one of {_MODES}")
+    return v
+
+
+def _tag() -> str:
+    h = hashlib.sha256(SOURCE.read_bytes())
+    h.update(" ".join(CFLAGS + LIBS).encode())
+    return h.hexdigest()[:12]
+
+
+def _suffix() -> str:
+    return ".dll" if sys.platform == "win32" else ".so"
+
+
+def _cache_dir() -> Path:
+    base = os.environ.get("XDG_CACHE_HOME") or str(Path.home() / ".cache")
+    return Path(base) / "dragnet"
+
+
+def _package_dir() -> Path:
+    return SOURCE.parent
+
+
+def _dirs() -> list[Path]:
+    return [_package_dir(), _cache_dir()]
+
+
+def library_path() -> Path | None:
+    """Path of an existing library for the current source, or None."""
+    name = f"_kernel-{_tag()}{_suffix()}"
+    for d in _dirs():
+        p = d / name
+        if p.is_file():
+            return p
+    return None
+
+
+def _compiler() -> str | None:
+    cc = os.environ.get("CC")
+    if cc:
+        return cc
+    for c in ("cc", "gcc", "clang"):
+        p = shutil.which(c)
+        if p:
+            return p
+    return None
+
+
+def _writable(d: Path) -> bool:
+    try:
+        d.mkdir(parents=True, exist_ok=True)
+    except OSError:
+        return False
+    return os.access(d, os.W_OK | os.X_OK)
+
+
+def build(force: bool = False) -> Path:
+    """Compile the kernel if needed; return the library's path (raise KernelUnavailable)."""
+    name = f"_kernel-{_tag()}{_suffix()}"
+    if not force:
+        p = library_path()
+        if p is not None:
+            return p
+    cc = _compiler()
+    if cc is None:
+        raise KernelUnavailable("no C compiler (set CC, or install cc/gcc/clang)")
+    errors = []
+    for d in _dirs():
+        if not _writable(d):
+            errors.append(f"{d}: not writable")
+            continue
+        fd, tmp = tempfile.mkstemp(prefix=f".{name}.", suffix=".tmp", dir=d)
+        os.close(fd)
+        cmd = [cc, *CFLAGS, "-o", tmp, str(SOURCE), *LIBS]
+        try:
+            p = subprocess.run(cmd, capture_output=True, text=True, timeout=300)
+            if p.returncode != 0:
+                raise KernelUnavailable(
+                    f"compiling {SOURCE.name} failed ({' '.join(cmd)}):\n{p.stderr.strip()}"
+                )
+            os.chmod(tmp, 0o755)
+            target = d / name
+            os.replace(tmp, target)
+        except (OSError, subprocess.SubprocessError) as e:
+            errors.append(f"{d}: {e}")
+            continue
+        finally:
+            if os.path.exists(tmp):
+                os.unlink(tmp)
+        log.debug("built %s", target)
+        return target
+    raise KernelUnavailable("could not build the C kernel: " + "; ".join(errors))
+
+
+def _bind(path: Path):
+    lib = ctypes.CDLL(str(path))
+    lib.dn_abi.restype = ctypes.c_int
+    lib.dn_abi.argtypes = []
+    if lib.dn_abi() != _ABI:
+        raise OSError(f"{path}: ABI {lib.dn_abi()} != {_ABI}")
+    f64 = np.ctypeslib.ndpointer(dtype=np.float64, flags="C_CONTIGUOUS")
+    i64 = np.ctypeslib.ndpointer(dtype=np.int64, flags="C_CONTIGUOUS")
+    u8 = np.ctypeslib.ndpointer(dtype=np.uint8, flags="C_CONTIGUOUS")
+    lib.dn_box_sums.restype = ctypes.c_int
+    lib.dn_box_sums.argtypes = [ctypes.c_int64, f64, f64, u8, ctypes.c_int64, i64, f64, f64]
+    return lib
+
+
+def load():
+    """The loaded kernel (building it if needed), or None if unavailable or not chosen.
+
+    With ``DRAGNET_KERNEL=c`` a failure raises :class:`KernelUnavailable`; with ``auto`` it logs
+    one warning (per process) and returns None, so that callers use the numpy path.
+    """
+    mode = kernel_mode()
+    if mode == "numpy":
+        return None
+    with _lock:
+        if not _state["tried"]:
+            _state["tried"] = True
+            try:
+                try:
+                    _state["lib"] = _bind(build())
+                except OSError:  # an unloadable library (truncated, foreign): rebuild once
+                    _state["lib"] = _bind(build(force=True))
+            except (KernelUnavailable, OSError) as e:
+                _state["error"] = str(e)
+                if mode == "auto":
+                    log.warning("dragnet C kernel unavailable, using the numpy path: %s", e)
+        lib, err = _state["lib"], _state["error"]
+    if lib is None and mode == "c":
+        raise KernelUnavailable(f"DRAGNET_KERNEL=c but the C kernel is unavailable: {err}")
+    return lib
+
+
+def _reset():
+    """Forget the loaded kernel (tests)."""
+    with _lock:
+        _state.update(lib=None, tried=False, error=None)
+
+
+def box_sums(lib, y, r, large, centre, half) -> np.ndarray:
+    """The 5 box sums of :func:`dragnet.dem_hook._features._box_sums` (single frame), (5, M)."""
+    y = np.ascontiguousarray(y, dtype=np.float64)
+    r = np.ascontiguousarray(r, dtype=np.float64)
+    lg = np.ascontiguousarray(large, dtype=np.uint8)
+    c = np.ascontiguousarray(centre, dtype=np.int64)
+    h = np.ascontiguousarray(half, dtype=np.float64)
+    m = len(c)
+    out = np.empty((5, m))
+    rc = lib.dn_box_sums(len(y), y, r, lg, m, c, h, out)
+    if rc != 0:
+        raise MemoryError("dragnet C kernel: out of memory")
+    return out
+
+
+def main(argv=None) -> int:
+    """``python -m dragnet.dem_hook._ckernel``: build the kernel and print its path."""
+    try:
+        p = build()
+        _bind(p)
+    except (KernelUnavailable, OSError) as e:
+        print(f"dragnet C kernel unavailable (the numpy path will be used): {e}", file=sys.stderr)
+        return 1
+    print(p)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,630 @@
+/* Bounding-volume box sums of dragnet.dem_hook in C (plain C99, no Python headers).
+ *
+ * dn_box_sums: for M axis-aligned cubes (centre = a particle, half-side h) and N spheres, the
+ * volume and surface of all spheres inside each cube, of the large spheres only, and of the
+ * centred sphere itself. Same conventions and closed forms as _features._box_sums (single
+ * flow frame) and _geometry._cut_centred_unit / _cut_unit / _corner_unit / _edge_unit, which
+ * this file ports line by line (see their docstrings for the derivation).
+ *
+ * Neighbours: large and small spheres are binned separately into uniform cell grids (cells
+ * sorted column by column, z fastest, by a counting sort). For a cube, the cells within its
+ * half-side plus the group's largest radius are visited column by column; the cells of a column
+ * that lie wholly inside the cube shrunk by that radius hold only spheres wholly inside the
+ * cube, whose sums come from prefix sums (double-double, so that differences keep full
+ * relative precision); the other cells' spheres are classified one by one exactly as in the
+ * numpy path (inside: d <= -r; cut: |d| < r; d = Chebyshev distance to the box surface).
+ *
+ * Built by dragnet/dem_hook/_ckernel.py with  cc -O3 -fPIC -shared -std=c99 -ffp-contract=off.
+ */
+#include <float.h>
+#include <math.h>
+#include <stdint.h>
+#include <stdlib.h>
+#include <string.h>
+
+#define DN_ABI 1
+#define HALF_PI 1.57079632679489661923132169163975144
+#define PI 3.14159265358979323846264338327950288
+#define TINY 1e-300
+#ifndef DN_COST_COLUMN
+#define DN_COST_COLUMN 6.0
+#endif
+#ifndef DN_COST_CAND
+#define DN_COST_CAND 2.0
+#endif
+
+int dn_abi(void) { return DN_ABI; }
+
+/* ------------------------------------------------------------------ closed forms (unit ball) */
+/* _geometry._corner_unit: a, b, c >= 0, (a, b) != (0, 0), a^2 + b^2 + c^2 < 1.
+ * Same quantities, fewer arctangents (6 instead of 10): the spherical part by Gauss-Bonnet,
+ *   S = alpha_ab + alpha_ac + alpha_bc - pi - a phi_a - b phi_b - c phi_c,
+ * with alpha_ab = atan2(zm, a b) the corner angle where the circles x = a and y = b meet (and so
+ * on) and phi_a the angle of the arc on the circle x = a (geodesic curvature a / rho_a times the
+ * length rho_a phi_a); phi_a = t_zb - t_c_ac of the numpy formula, as one atan2 of the cross and
+ * dot products of the arc's end points. The flat faces are those of the numpy formula. */
+static void corner_unit(double a, double b, double c, double *vol, double *area)
+{
+    double a2 = a * a, b2 = b * b, c2 = c * c;
+    double t;
+    t = 1.0 - a2 - b2;
+    double zm = sqrt(t > 0.0 ? t : 0.0);
+    t = 1.0 - a2 - c2;
+    double sac = sqrt(t > 0.0 ? t : 0.0);
+    t = 1.0 - b2 - c2;
+    double sbc = sqrt(t > 0.0 ? t : 0.0);
+    double phi_a = atan2(sac * zm - c * b, sac * b + c * zm);
+    double phi_b = atan2(sbc * zm - c * a, sbc * a + c * zm);
+    double phi_c = atan2(sbc * sac - b * a, sbc * a + b * sac);
+    double s = atan2(zm, a * b) + atan2(sac, a * c) + atan2(sbc, b * c) - PI - a * phi_a
+               - b * phi_b - c * phi_c;
+    double fa = 0.5 * (1.0 - a2) * phi_a - 0.5 * (b * zm + c * sac) + b * c;
+    double fb = 0.5 * (1.0 - b2) * phi_b - 0.5 * (a * zm + c * sbc) + a * c;
+    double fc = 0.5 * (1.0 - c2) * phi_c - 0.5 * (a * sac + b * sbc) + a * b;
+    *vol = (s - a * fa - b * fb - c * fc) / 3.0;
+    *area = s;
+}
+
+/* _geometry._edge_unit: (a, b) != (0, 0); zero when a^2 + b^2 >= 1. With 3 arctangents:
+ * atan2(a zm, b) + atan2(b zm, a) = atan2(zm, a b) (the corner angle, as above). */
+static void edge_unit(double a, double b, double *vol, double *area)
+{
+    double t = 1.0 - a * a - b * b;
+    if (!(t > 0.0)) {
+        *vol = 0.0;
+        *area = 0.0;
+        return;
+    }
+    double zm = sqrt(t);
+    double t_zb = atan2(zm, b);
+    double t_za = atan2(zm, a);
+    double s = atan2(zm, a * b) - a * t_zb - b * t_za;
+    double fa = 0.5 * (1.0 - a * a) * t_zb - 0.5 * b * zm;
+    double fb = 0.5 * (1.0 - b * b) * t_za - 0.5 * a * zm;
+    *vol = (s - a * fa - b * fb) / 3.0;
+    *area = s;
+}
+
+/* _geometry._corner_terms for one triple of thresholds in [0, 1) */
+static void corner_terms(double t0, double t1, double t2, double *vol, double *area)
+{
+    double a = t0, b = t1, c = t2, tmp;
+    if (a < b) { tmp = a; a = b; b = tmp; }
+    if (b < c) { tmp = b; b = c; c = tmp; }
+    if (a < b) { tmp = a; a = b; b = tmp; }
+    if (a <= 0.0) {
+        *vol = PI / 6.0;
+        *area = HALF_PI;
+        return;
+    }
+    if (!(a * a + b * b + c * c < 1.0)) {
+        *vol = 0.0;
+        *area = 0.0;
+        return;
+    }
+    if (b <= 0.0) {
+        double u = 1.0 - a;
+        *vol = PI / 12.0 * u * u * (2.0 + a);
+        *area = HALF_PI * u;
+    } else if (c <= 0.0) {
+        edge_unit(a, b, vol, area);
+    } else {
+        corner_unit(a, b, c, vol, area);
+    }
+}
+
+/* _geometry._cut_unit for one box [lo, hi] (unit ball at the origin) */
+static void cut_unit(const double lo[3], const double hi[3], double *vol, double *area)
+{
+    double T[3][3], C[3][3];
+    int nk[3];
+    for (int k = 0; k < 3; ++k) {
+        int straddle = lo[k] < 0.0 && hi[k] > 0.0;
+        int neg = hi[k] <= 0.0 && !straddle;
+        int n = 0;
+        T[k][n] = straddle ? 0.0 : (neg ? -hi[k] : lo[k]);
+        C[k][n++] = straddle ? 2.0 : 1.0;
+        double t1 = neg ? -lo[k] : hi[k];
+        if (t1 < 1.0) {
+            T[k][n] = t1;
+            C[k][n++] = -1.0;
+        }
+        if (straddle && -lo[k] < 1.0) {
+            T[k][n] = -lo[k];
+            C[k][n++] = -1.0;
+        }
+        nk[k] = n;
+    }
+    double v = 0.0, s = 0.0;
+    for (int i = 0; i < nk[0]; ++i)
+        for (int j = 0; j < nk[1]; ++j)
+            for (int l = 0; l < nk[2]; ++l) {
+                double cv, ca, w = C[0][i] * C[1][j] * C[2][l];
+                corner_terms(T[0][i], T[1][j], T[2][l], &cv, &ca);
+                v += w * cv;
+                s += w * ca;
+            }
+    *vol = v;
+    *area = s;
+}
+
+static inline double cap_vol(double x) { return PI / 12.0 * (1.0 - x) * (1.0 - x) * (2.0 + x); }
+
+/* _geometry._cut_centred_unit for one ball centre (ax, ay, az) >= 0 in [-hh, hh]^3, hh >= 1 */
+static void cut_centred_unit(double ax, double ay, double az, double hh, double *vol,
+                             double *area)
+{
+    double t[3] = {hh - ax, hh - ay, hh - az};
+    int out[3], unc[3];
+    double th[3];
+    int n_out = 0;
+    for (int k = 0; k < 3; ++k) {
+        out[k] = t[k] < 0.0;
+        unc[k] = t[k] >= 1.0;
+        double u = fabs(t[k]);
+        u = u > TINY ? u : TINY;
+        th[k] = u < 1.0 ? u : 1.0;
+        n_out += out[k];
+    }
+    int odd = n_out & 1, none_out = n_out == 0;
+    double v = none_out ? 4.0 / 3.0 * PI : 0.0;
+    double s = none_out ? 4.0 * PI : 0.0;
+    for (int k = 0; k < 3; ++k) {
+        if (unc[k] || !(none_out || (n_out == 1 && out[k])))
+            continue;
+        double w = none_out ? -4.0 : 4.0;
+        v += w * cap_vol(th[k]);
+        s += w * HALF_PI * (1.0 - th[k]);
+    }
+    static const int pk[3][3] = {{0, 1, 2}, {0, 2, 1}, {1, 2, 0}};
+    for (int p = 0; p < 3; ++p) {
+        int k = pk[p][0], m = pk[p][1], rest = pk[p][2];
+        if (unc[k] || unc[m] || out[rest])
+            continue;
+        double ev, ea, w = odd ? -2.0 : 2.0;
+        edge_unit(th[k], th[m], &ev, &ea);
+        v += w * ev;
+        s += w * ea;
+    }
+    if (!unc[0] && !unc[1] && !unc[2]
+        && th[0] * th[0] + th[1] * th[1] + th[2] * th[2] < 1.0) {
+        double cv, ca, w = odd ? 1.0 : -1.0;
+        corner_unit(th[0], th[1], th[2], &cv, &ca);
+        v += w * cv;
+        s += w * ca;
+    }
+    *vol = v;
+    *area = s;
+}
+
+/* sphere of radius r (1 / r = inv, r^2, r^3) at offsets (ax, ay, az) >= 0 from the centre of
+ * the cube [-h, h]^3, cut by its surface: as the cut branch of _features._box_sums */
+static void cut_sphere(double ax, double ay, double az, double inv, double r2, double r3,
+                       double h, double *vol, double *area)
+{
+    double hu = h * inv;
+    double v, s;
+    if (hu >= 1.0) {
+        double u0 = ax * inv, u1 = ay * inv, u2 = az * inv;
+        double t0 = hu - u0, t1 = hu - u1, t2 = hu - u2;
+        int n_cut = (t0 < 1.0) + (t1 < 1.0) + (t2 < 1.0);
+        if (n_cut == 1) { /* one face: the same terms as cut_centred_unit, |T| = 1 only */
+            double t = t0 < 1.0 ? t0 : (t1 < 1.0 ? t1 : t2);
+            double x = fabs(t);
+            x = x > TINY ? x : TINY;
+            if (t < 0.0) {
+                v = 4.0 * cap_vol(x);
+                s = 4.0 * HALF_PI * (1.0 - x);
+            } else {
+                v = 4.0 / 3.0 * PI + -4.0 * cap_vol(x);
+                s = 4.0 * PI + -4.0 * HALF_PI * (1.0 - x);
+            }
+        } else {
+            cut_centred_unit(u0, u1, u2, hu, &v, &s);
+        }
+    } else {
+        double lo[3], hi[3];
+        double u[3] = {ax * inv, ay * inv, az * inv};
+        for (int k = 0; k < 3; ++k) {
+            lo[k] = -hu - u[k];
+            hi[k] = hu - u[k];
+        }
+        cut_unit(lo, hi, &v, &s);
+    }
+    *vol = v * r3;
+    *area = s * r2;
+}
+
+/* a sphere centred in its cube (_geometry._volume_area with c = 0, lo = -h, hi = h) */
+static void own_sphere(double r, double h, double *vol, double *area)
+{
+    double inv = 1.0 / r;
+    double hu = h * inv;
+    if (hu >= 1.0) { /* ulo = -hu <= -1 and uhi >= 1: wholly inside */
+        *vol = 4.0 / 3.0 * PI * (r * r * r);
+        *area = 4.0 * PI * (r * r);
+        return;
+    }
+    double lo[3] = {-h * inv, -h * inv, -h * inv}, hi[3] = {h * inv, h * inv, h * inv};
+    double v, s;
+    cut_unit(lo, hi, &v, &s);
+    *vol = v * (r * r * r);
+    *area = s * (r * r);
+}
+
+/* ------------------------------------------------------------------ cell grid */
+typedef struct {
+    int64_t n;          /* spheres */
+    double lo[3];       /* grid origin */
+    double w, inv_w;    /* cell side */
+    int64_t nc[3];      /* cells per axis */
+    double margin;      /* covers the rounding of cell assignment */
+    double rmax;        /* largest radius (candidate and interior margin) */
+    int64_t *cstart;    /* (ncell + 1): first sorted sphere of each cell */
+    double *px, *py, *pz, *pr, *pv, *pa; /* sorted spheres: position, radius, volume, area */
+    double *pinv, *pr2, *pr3;            /* 1 / r, r^2, r^3 */
+    double *sv_h, *sv_l, *sa_h, *sa_l;   /* (n + 1) prefix sums of pv, pa (double-double) */
+} grid_t;
+
+static void grid_free(grid_t *g)
+{
+    free(g->cstart);
+    free(g->px);
+    free(g->sv_h);
+    memset(g, 0, sizeof(*g));
+}
+
+static inline int64_t cell_of(double v, double lo, double inv_w, int64_t nc)
+{
+    double f = floor((v - lo) * inv_w);
+    if (f < 0.0)
+        return 0;
+    if (f > (double)(nc - 1))
+        return nc - 1;
+    return (int64_t)f;
+}
+
+/* cost model of one cube query with cell side w: columns visited + spheres classified */
+static double query_cost(double w, double hq, double rmax, double rho)
+{
+    double H = hq + rmax;
+    double span = 2.0 * H / w + 1.0; /* cells along one axis */
+    double cand = rho * pow(2.0 * H + w, 3.0);
+    double hin = 2.0 * (hq - rmax) - w;
+    double inner = hin > 0.0 ? rho * hin * hin * hin : 0.0;
+    return DN_COST_COLUMN * span * span + DN_COST_CAND * (cand - inner);
+}
+
+/* bin spheres idx[0..n) of (y, r); hq: typical cube half-side; returns 0 or -1 (no memory) */
+static int grid_build(grid_t *g, const double *y, const double *r, const int64_t *idx, int64_t n,
+                      double hq)
+{
+    memset(g, 0, sizeof(*g));
+    g->n = n;
+    double lo[3] = {INFINITY, INFINITY, INFINITY}, hi[3] = {-INFINITY, -INFINITY, -INFINITY};
+    double rmax = 0.0, scale = 0.0;
+    for (int64_t i = 0; i < n; ++i) {
+        const double *p = y + 3 * idx[i];
+        for (int k = 0; k < 3; ++k) {
+            if (p[k] < lo[k]) lo[k] = p[k];
+            if (p[k] > hi[k]) hi[k] = p[k];
+        }
+        if (r[idx[i]] > rmax) rmax = r[idx[i]];
+    }
+    double ext[3], vol = 1.0;
+    for (int k = 0; k < 3; ++k) {
+        ext[k] = hi[k] - lo[k];
+        double a = fabs(lo[k]) > fabs(hi[k]) ? fabs(lo[k]) : fabs(hi[k]);
+        if (a > scale) scale = a;
+    }
+    g->rmax = rmax;
+    /* cell side: the cheapest of a geometric series by the cost model, at most ~2 cells per
+     * sphere (memory), at least rmax / 2 */
+    double H = hq + rmax;
+    double floor_w = 0.0;
+    {
+        double cap = 2.0 * (double)n + 64.0;
+        /* smallest w with prod(ext / w + 1) <= cap, by bisection on a log scale */
+        double a = 1e-300, b = 0.0;
+        for (int k = 0; k < 3; ++k)
+            if (ext[k] > b) b = ext[k];
+        b = b > 0.0 ? b : 1.0;
+        if ((ext[0] / b + 1.0) * (ext[1] / b + 1.0) * (ext[2] / b + 1.0) <= cap) {
+            a = b * 1e-12;
+            for (int it = 0; it < 200 && b > a * (1.0 + 1e-3); ++it) {
+                double mid = sqrt(a * b);
+                double cells = (ext[0] / mid + 1.0) * (ext[1] / mid + 1.0) * (ext[2] / mid + 1.0);
+                if (cells <= cap) b = mid; else a = mid;
+            }
+        }
+        floor_w = b;
+    }
+    for (int k = 0; k < 3; ++k)
+        vol *= ext[k] + 2.0 * rmax;
+    double rho = vol > 0.0 ? (double)n / vol : 0.0;
+    double best_w = 2.0 * H, best_c = INFINITY;
+    for (double w = 0.5 * rmax; w <= 4.0 * H; w *= 1.25) {
+        if (w < floor_w)
+            continue;
+        double c = query_cost(w, hq, rmax, rho);
+        if (c < best_c) {
+            best_c = c;
+            best_w = w;
+        }
+    }
+    if (best_w < floor_w) best_w = floor_w;
+    if (!(best_w > 0.0) || !isfinite(best_w)) best_w = 1.0;
+    g->w = best_w;
+    g->inv_w = 1.0 / best_w;
+    int64_t ncell = 1;
+    for (int k = 0; k < 3; ++k) {
+        g->lo[k] = lo[k];
+        g->nc[k] = (int64_t)floor(ext[k] * g->inv_w) + 1;
+        if (g->nc[k] < 1) g->nc[k] = 1;
+        ncell *= g->nc[k];
+    }
+    g->margin = 1e-9 * best_w + 64.0 * DBL_EPSILON * (scale + best_w);
+    g->cstart = calloc((size_t)ncell + 1, sizeof(int64_t));
+    int64_t *cid = malloc((size_t)(n > 0 ? n : 1) * sizeof(int64_t));
+    g->px = malloc((size_t)(9 * n + 1) * sizeof(double));
+    g->sv_h = malloc((size_t)(4 * (n + 1)) * sizeof(double));
+    if (!g->cstart || !cid || !g->px || !g->sv_h) {
+        free(cid);
+        grid_free(g);
+        return -1;
+    }
+    g->py = g->px + n;
+    g->pz = g->py + n;
+    g->pr = g->pz + n;
+    g->pv = g->pr + n;
+    g->pa = g->pv + n;
+    g->pinv = g->pa + n;
+    g->pr2 = g->pinv + n;
+    g->pr3 = g->pr2 + n;
+    g->sv_l = g->sv_h + (n + 1);
+    g->sa_h = g->sv_l + (n + 1);
+    g->sa_l = g->sa_h + (n + 1);
+    for (int64_t i = 0; i < n; ++i) {
+        const double *p = y + 3 * idx[i];
+        int64_t cx = cell_of(p[0], lo[0], g->inv_w, g->nc[0]);
+        int64_t cy = cell_of(p[1], lo[1], g->inv_w, g->nc[1]);
+        int64_t cz = cell_of(p[2], lo[2], g->inv_w, g->nc[2]);
+        cid[i] = (cx * g->nc[1] + cy) * g->nc[2] + cz;
+        g->cstart[cid[i] + 1]++;
+    }
+    for (int64_t c = 0; c < ncell; ++c)
+        g->cstart[c + 1] += g->cstart[c];
+    /* stable counting sort; cid is reused as the fill pointer's target */
+    int64_t *fill = malloc((size_t)ncell * sizeof(int64_t));
+    if (!fill) {
+        free(cid);
+        grid_free(g);
+        return -1;
+    }
+    memcpy(fill, g->cstart, (size_t)ncell * sizeof(int64_t));
+    for (int64_t i = 0; i < n; ++i) {
+        int64_t s = fill[cid[i]]++;
+        const double *p = y + 3 * idx[i];
+        double ri = r[idx[i]];
+        g->px[s] = p[0];
+        g->py[s] = p[1];
+        g->pz[s] = p[2];
+        g->pr[s] = ri;
+        g->pv[s] = (4.0 / 3.0 * PI) * (ri * ri * ri);
+        g->pa[s] = (4.0 * PI) * (ri * ri);
+        g->pinv[s] = 1.0 / ri;
+        g->pr2[s] = ri * ri;
+        g->pr3[s] = ri * ri * ri;
+    }
+    free(fill);
+    free(cid);
+    /* prefix sums in double-double (TwoSum): a difference of two keeps full precision */
+    double vh = 0.0, vl = 0.0, ah = 0.0, al = 0.0;
+    g->sv_h[0] = g->sv_l[0] = g->sa_h[0] = g->sa_l[0] = 0.0;
+    for (int64_t i = 0; i < n; ++i) {
+        double s = vh + g->pv[i], bb = s - vh;
+        vl += (vh - (s - bb)) + (g->pv[i] - bb);
+        vh = s;
+        s = ah + g->pa[i];
+        bb = s - ah;
+        al += (ah - (s - bb)) + (g->pa[i] - bb);
+        ah = s;
+        g->sv_h[i + 1] = vh;
+        g->sv_l[i + 1] = vl;
+        g->sa_h[i + 1] = ah;
+        g->sa_l[i + 1] = al;
+    }
+    return 0;
+}
+
+#define QUEUE 256
+
+static void flush_cuts(const grid_t *g, const int64_t *queue, int nq, double cx, double cy,
+                       double cz, double h, double *vol, double *area)
+{
+    double v = *vol, s = *area;
+    for (int k = 0; k < nq; ++k) {
+        int64_t j = queue[k];
+        double cv, ca;
+        cut_sphere(fabs(g->px[j] - cx), fabs(g->py[j] - cy), fabs(g->pz[j] - cz), g->pinv[j],
+                   g->pr2[j], g->pr3[j], h, &cv, &ca);
+        v += cv;
+        s += ca;
+    }
+    *vol = v;
+    *area = s;
+}
+
+/* sums over the spheres of g in the cube of half-side h centred at c */
+static void grid_query(const grid_t *g, const double c[3], double h, double *vol, double *area)
+{
+    double v = 0.0, s = 0.0; /* classified one by one */
+    double iv = 0.0, is = 0.0; /* from prefix sums */
+    double H = h + g->rmax + g->margin;
+    int64_t i0[3], i1[3], a0[3], a1[3];
+    double hin = h - g->rmax - g->margin; /* cells within c ± hin hold only inner spheres */
+    int inner = hin > 0.0;
+    for (int k = 0; k < 3; ++k) {
+        double f0 = floor((c[k] - H - g->lo[k]) * g->inv_w);
+        double f1 = floor((c[k] + H - g->lo[k]) * g->inv_w);
+        if (f1 < 0.0 || f0 > (double)(g->nc[k] - 1)) {
+            *vol = 0.0;
+            *area = 0.0;
+            return;
+        }
+        i0[k] = f0 < 0.0 ? 0 : (int64_t)f0;
+        i1[k] = f1 > (double)(g->nc[k] - 1) ? g->nc[k] - 1 : (int64_t)f1;
+        if (inner) {
+            /* cells j with lo + j w >= c - hin and lo + (j + 1) w <= c + hin */
+            double b0 = ceil((c[k] - hin - g->lo[k]) * g->inv_w);
+            double b1 = floor((c[k] + hin - g->lo[k]) * g->inv_w) - 1.0;
+            if (b0 < (double)i0[k]) b0 = (double)i0[k];
+            if (b1 > (double)i1[k]) b1 = (double)i1[k];
+            if (b0 > b1) {
+                a0[k] = 1;
+                a1[k] = 0;
+            } else {
+                a0[k] = (int64_t)b0;
+                a1[k] = (int64_t)b1;
+            }
+        }
+    }
+    if (inner && (a0[0] > a1[0] || a0[1] > a1[1] || a0[2] > a1[2]))
+        inner = 0;
+    const double cx = c[0], cy = c[1], cz = c[2];
+    const double *px = g->px, *py = g->py, *pz = g->pz, *pr = g->pr, *pv = g->pv, *pa = g->pa;
+    int64_t queue[QUEUE];
+    int nq = 0;
+    for (int64_t ix = i0[0]; ix <= i1[0]; ++ix) {
+        int in_x = inner && ix >= a0[0] && ix <= a1[0];
+        for (int64_t iy = i0[1]; iy <= i1[1]; ++iy) {
+            const int64_t *cs = g->cstart + (ix * g->nc[1] + iy) * g->nc[2];
+            int64_t ranges[2][2];
+            int nr;
+            if (in_x && iy >= a0[1] && iy <= a1[1]) {
+                int64_t p0 = cs[a0[2]], p1 = cs[a1[2] + 1];
+                iv += (g->sv_h[p1] - g->sv_h[p0]) + (g->sv_l[p1] - g->sv_l[p0]);
+                is += (g->sa_h[p1] - g->sa_h[p0]) + (g->sa_l[p1] - g->sa_l[p0]);
+                ranges[0][0] = cs[i0[2]];
+                ranges[0][1] = p0;
+                ranges[1][0] = p1;
+                ranges[1][1] = cs[i1[2] + 1];
+                nr = 2;
+            } else {
+                ranges[0][0] = cs[i0[2]];
+                ranges[0][1] = cs[i1[2] + 1];
+                nr = 1;
+            }
+            for (int q = 0; q < nr; ++q) {
+                /* branch-free classification; the cut spheres are queued and done below */
+                for (int64_t j = ranges[q][0]; j < ranges[q][1]; ++j) {
+                    double ax = fabs(px[j] - cx), ay = fabs(py[j] - cy), az = fabs(pz[j] - cz);
+                    double m = ax > ay ? ax : ay;
+                    m = m > az ? m : az;
+                    double d = m - h, rj = pr[j];
+                    int in = d <= -rj;
+                    v += in ? pv[j] : 0.0;
+                    s += in ? pa[j] : 0.0;
+                    queue[nq] = j;
+                    nq += !in && d < rj;
+                    if (nq == QUEUE) {
+                        flush_cuts(g, queue, nq, cx, cy, cz, h, &v, &s);
+                        nq = 0;
+                    }
+                }
+            }
+        }
+    }
+    flush_cuts(g, queue, nq, cx, cy, cz, h, &v, &s);
+    *vol = v + iv;
+    *area = s + is;
+}
+
+/* ------------------------------------------------------------------ entry point */
+/* y: (n, 3) positions in the flow frame; r: (n,); large: (n,) 0/1; centre: (m,) indices;
+ * h: (m,) half-sides; out: (5, m) = solid volume, solid area, skeleton volume, own volume,
+ * own area. Returns 0, or -1 if memory ran out. */
+int dn_box_sums(int64_t n, const double *y, const double *r, const uint8_t *large, int64_t m,
+                const int64_t *centre, const double *h, double *out)
+{
+    for (int64_t q = 0; q < 5 * m; ++q)
+        out[q] = 0.0;
+    if (m == 0)
+        return 0;
+    for (int64_t q = 0; q < m; ++q)
+        own_sphere(r[centre[q]], h[q], out + 3 * m + q, out + 4 * m + q);
+    if (n == 0)
+        return 0;
+    int64_t *idx = malloc((size_t)n * sizeof(int64_t));
+    if (!idx)
+        return -1;
+    double hmean = 0.0;
+    for (int64_t q = 0; q < m; ++q)
+        hmean += h[q];
+    hmean /= (double)m;
+    grid_t grids[2];
+    int is_large[2], ng = 0, rc = 0;
+    memset(grids, 0, sizeof(grids));
+    for (int gl = 1; gl >= 0; --gl) { /* large first, as the numpy path */
+        int64_t k = 0;
+        for (int64_t i = 0; i < n; ++i)
+            if ((large[i] != 0) == gl)
+                idx[k++] = i;
+        if (k == 0)
+            continue;
+        if (grid_build(&grids[ng], y, r, idx, k, hmean) != 0) {
+            rc = -1;
+            break;
+        }
+        is_large[ng++] = gl;
+    }
+    free(idx);
+    /* visit the cubes in the cell order of the finest grid: neighbours share memory */
+    int64_t *visit = NULL, *cnt = NULL;
+    if (rc == 0 && ng > 0) {
+        const grid_t *g = &grids[0];
+        if (ng == 2 && grids[1].nc[0] * grids[1].nc[1] * grids[1].nc[2]
+                           > g->nc[0] * g->nc[1] * g->nc[2])
+            g = &grids[1];
+        int64_t ncell = g->nc[0] * g->nc[1] * g->nc[2];
+        visit = malloc((size_t)m * sizeof(int64_t));
+        cnt = calloc((size_t)ncell + 1, sizeof(int64_t));
+        int64_t *key = malloc((size_t)m * sizeof(int64_t));
+        if (!visit || !cnt || !key) {
+            rc = -1;
+        } else {
+            for (int64_t q = 0; q < m; ++q) {
+                const double *p = y + 3 * centre[q];
+                int64_t cx = cell_of(p[0], g->lo[0], g->inv_w, g->nc[0]);
+                int64_t cy = cell_of(p[1], g->lo[1], g->inv_w, g->nc[1]);
+                int64_t cz = cell_of(p[2], g->lo[2], g->inv_w, g->nc[2]);
+                key[q] = (cx * g->nc[1] + cy) * g->nc[2] + cz;
+                cnt[key[q] + 1]++;
+            }
+            for (int64_t c = 0; c < ncell; ++c)
+                cnt[c + 1] += cnt[c];
+            for (int64_t q = 0; q < m; ++q)
+                visit[cnt[key[q]]++] = q;
+        }
+        free(key);
+    }
+    if (rc == 0) {
+        for (int64_t t = 0; t < m; ++t) {
+            int64_t q = visit[t];
+            const double *c = y + 3 * centre[q];
+            for (int k = 0; k < ng; ++k) {
+                double v, s;
+                grid_query(&grids[k], c, h[q], &v, &s);
+                out[q] += v;
+                out[m + q] += s;
+                if (is_large[k])
+                    out[2 * m + q] += v;
+            }
+        }
+    }
+    free(visit);
+    free(cnt);
+    for (int k = 0; k < ng; ++k)
+        grid_free(&grids[k]);
+    return rc;
+}

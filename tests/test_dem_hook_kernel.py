@@ -1,0 +1,303 @@
+"""The compiled box-sum kernel of dragnet.dem_hook: agreement with numpy, build, fallback."""
+
+import logging
+import os
+import subprocess
+import sys
+import threading
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from dragnet.dem_hook import _ckernel, bounding_volumes, predict_drag
+from dragnet.dem_hook._features import _box_sums
+
+needs_cc = pytest.mark.skipif(_ckernel._compiler() is None, reason="no C compiler")
+
+
+def sums(monkeypatch, kernel, x, r, large, idx, side, R=None):
+    monkeypatch.setenv("DRAGNET_KERNEL", kernel)
+    R = np.eye(3) if R is None else R
+    return _box_sums(x, r, large, np.asarray(idx, dtype=np.intp), np.asarray(side), R, True)
+
+
+def assert_agree(a, b, r):
+    """rtol 1e-12, plus an atol of 1e-14 of the largest sphere (measures that should be 0)."""
+    assert a.shape == b.shape
+    if a.size == 0:
+        return
+    rm = float(np.max(r))
+    scale = 4.0 * np.pi * np.array([rm**3, rm**2, rm**3, rm**3, rm**2])[:, None]
+    err = np.abs(a - b) / (1e-12 * np.abs(a) + 1e-14 * scale)
+    assert np.max(err) <= 1.0, (np.unravel_index(np.argmax(err), err.shape), np.max(err))
+
+
+@pytest.fixture
+def fresh_kernel():
+    _ckernel._reset()
+    yield
+    _ckernel._reset()
+
+
+@needs_cc
+@pytest.mark.parametrize("seed", range(12))
+def test_c_matches_numpy_on_random_assemblies(monkeypatch, seed):
+    rng = np.random.default_rng(seed)
+    n = int(rng.integers(2, 600))
+    x = rng.uniform(-1.0, 1.0, (n, 3)) * rng.uniform(0.1, 10.0)
+    scale = np.ptp(x, axis=0).max()
+    r = rng.uniform(0.002, 0.25, n) * scale
+    if seed % 3 == 0:  # quantised: coincident centres, tangent spheres and faces
+        q = scale / 8
+        x = np.round(x / q) * q
+        r = np.round(r / (q / 2)) * (q / 2) + q / 2
+    large = r > np.quantile(r, 0.7)
+    m = int(rng.integers(1, 80))
+    idx = rng.integers(0, n, m)
+    # boxes from much smaller than the spheres (general inclusion-exclusion) to wider
+    side = rng.uniform(0.02, 1.2, m) * scale
+    if seed % 3 == 0:
+        side = np.round(side / q) * q + q
+    a = sums(monkeypatch, "numpy", x, r, large, idx, side)
+    b = sums(monkeypatch, "c", x, r, large, idx, side)
+    assert_agree(a, b, r)
+
+
+@needs_cc
+def test_c_matches_numpy_dense_fines_and_assembly_edges(monkeypatch):
+    # many fines per box (the cell grid's inner prefix sums) and boxes on the assembly's edge
+    rng = np.random.default_rng(7)
+    coarse = np.stack(np.meshgrid(*[np.arange(3)] * 3, indexing="ij"), -1).reshape(-1, 3) + 0.5
+    fines = rng.uniform(0.0, 3.0, (6000, 3))
+    x = np.vstack([coarse, fines]) * 3e-3
+    r = np.r_[np.full(len(coarse), 1.5e-3), rng.uniform(0.1e-3, 0.15e-3, len(fines))]
+    large = r > 1e-3
+    idx = np.r_[np.arange(len(coarse)), len(coarse) + rng.choice(len(fines), 400)]
+    side = np.full(len(idx), 6e-3)
+    a = sums(monkeypatch, "numpy", x, r, large, idx, side)
+    b = sums(monkeypatch, "c", x, r, large, idx, side)
+    assert_agree(a, b, r)
+    # a rotated frame (one for all boxes) goes through the kernel too
+    R = np.linalg.qr(rng.normal(size=(3, 3)))[0]
+    assert_agree(
+        sums(monkeypatch, "numpy", x, r, large, idx, side, R),
+        sums(monkeypatch, "c", x, r, large, idx, side, R),
+        r,
+    )
+
+
+@needs_cc
+def test_c_tangent_and_degenerate_cases(monkeypatch):
+    h = 1.0
+    # spheres touching a face, an edge, a corner from inside and outside; centred on faces,
+    # edges and corners; one larger than the box around the centre
+    x = np.array(
+        [
+            [0.0, 0.0, 0.0],
+            [0.5, 0.0, 0.0],
+            [1.5, 0.0, 0.0],
+            [1.0, 1.0, 0.0],
+            [1.0, 1.0, 1.0],
+            [1.25, 1.25, 1.25],
+            [0.75, 0.75, 0.75],
+            [1.0, 0.3, -0.2],
+            [2.0, 0.0, 0.0],
+        ]
+    )
+    r = np.array([3.0, 0.5, 0.5, 0.25, 0.25, 0.25, 0.25, 0.4, 1.0])
+    large = r >= 1.0
+    idx = np.arange(len(x))
+    for side in (2 * h, 0.5, 6.0, 1.0):
+        s = np.full(len(idx), side)
+        assert_agree(
+            sums(monkeypatch, "numpy", x, r, large, idx, s),
+            sums(monkeypatch, "c", x, r, large, idx, s),
+            r,
+        )
+
+
+@needs_cc
+def test_c_empty_inputs_and_single_particle(monkeypatch):
+    x = np.array([[0.1, 0.2, 0.3]])
+    r = np.array([0.05])
+    for large in (np.array([True]), np.array([False])):
+        for side in (0.2, 0.05, 0.01):
+            assert_agree(
+                sums(monkeypatch, "numpy", x, r, large, [0], [side]),
+                sums(monkeypatch, "c", x, r, large, [0], [side]),
+                r,
+            )
+    out = sums(monkeypatch, "c", x, r, np.array([True]), [], [])
+    assert out.shape == (5, 0)
+    # all particles small or all large (one group only)
+    rng = np.random.default_rng(1)
+    x = rng.uniform(0, 1, (50, 3))
+    r = rng.uniform(0.01, 0.1, 50)
+    for large in (np.zeros(50, bool), np.ones(50, bool)):
+        assert_agree(
+            sums(monkeypatch, "numpy", x, r, large, np.arange(50), np.full(50, 0.3)),
+            sums(monkeypatch, "c", x, r, large, np.arange(50), np.full(50, 0.3)),
+            r,
+        )
+
+
+@needs_cc
+def test_predict_drag_same_with_both_kernels(monkeypatch):
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
+    from bench_predict import assembly, bench_model
+
+    model, _ = bench_model()
+    x, r = assembly(3000)
+    g = (0.0, -100.0, 0.0)
+    monkeypatch.setenv("DRAGNET_KERNEL", "numpy")
+    f0 = predict_drag(x, r, g, model=model, out_of_range="clip")
+    b0 = bounding_volumes(x, r, (0.0, 1.0, 0.0))
+    monkeypatch.setenv("DRAGNET_KERNEL", "c")
+    f1 = predict_drag(x, r, g, model=model, out_of_range="clip")
+    b1 = bounding_volumes(x, r, (0.0, 1.0, 0.0))
+    np.testing.assert_allclose(f1, f0, rtol=1e-9, atol=1e-12 * np.abs(f0).max())
+    for k in ("solid_volume", "solid_area", "skeleton_volume", "own_volume", "own_area"):
+        np.testing.assert_allclose(getattr(b1, k), getattr(b0, k), rtol=1e-12)
+
+
+def test_numpy_mode_never_uses_the_kernel(monkeypatch, fresh_kernel):
+    monkeypatch.setenv("DRAGNET_KERNEL", "numpy")
+
+    def boom(*a, **k):
+        raise AssertionError("the C kernel was used")
+
+    monkeypatch.setattr(_ckernel, "build", boom)
+    monkeypatch.setattr(_ckernel, "box_sums", boom)
+    assert _ckernel.load() is None
+    rng = np.random.default_rng(0)
+    x = rng.uniform(0, 1, (40, 3))
+    r = rng.uniform(0.01, 0.1, 40)
+    bv = bounding_volumes(x, r, small=r < 0.05)
+    assert np.all(bv.solid_volume > 0)
+
+
+def test_bad_kernel_mode(monkeypatch, fresh_kernel):
+    monkeypatch.setenv("DRAGNET_KERNEL", "fortran")
+    with pytest.raises(ValueError, match="DRAGNET_KERNEL"):
+        _ckernel.load()
+
+
+def _isolate(monkeypatch, tmp_path, package_writable: bool):
+    """Point the package dir and the user cache into tmp_path.
+
+    A non-writable package dir is a path below a regular file (not writable even for root).
+    """
+    if package_writable:
+        pkg = tmp_path / "pkg"
+        pkg.mkdir()
+    else:
+        (tmp_path / "file").write_text("")
+        pkg = tmp_path / "file" / "pkg"
+    cache = tmp_path / "cache"
+    monkeypatch.setattr(_ckernel, "_package_dir", lambda: pkg)
+    monkeypatch.setenv("XDG_CACHE_HOME", str(cache))
+    return pkg, cache / "dragnet"
+
+
+@needs_cc
+def test_builds_into_user_cache_when_package_dir_is_read_only(monkeypatch, tmp_path, fresh_kernel):
+    pkg, cache = _isolate(monkeypatch, tmp_path, package_writable=False)
+    monkeypatch.setenv("DRAGNET_KERNEL", "c")
+    lib = _ckernel.load()
+    assert lib is not None
+    p = _ckernel.library_path()
+    assert p.parent == cache and p.name.startswith("_kernel-") and p.suffix == ".so"
+    assert not pkg.exists()
+    assert not [q for q in cache.iterdir() if q.name.endswith(".tmp")]  # temp file renamed
+    # found again without compiling
+    monkeypatch.setattr(_ckernel, "_compiler", lambda: None)
+    assert _ckernel.build() == p
+    # and used: same sums as numpy
+    rng = np.random.default_rng(2)
+    x = rng.uniform(0, 1, (60, 3))
+    r = rng.uniform(0.01, 0.1, 60)
+    large = r > 0.07
+    assert_agree(
+        sums(monkeypatch, "numpy", x, r, large, np.arange(60), np.full(60, 0.3)),
+        sums(monkeypatch, "c", x, r, large, np.arange(60), np.full(60, 0.3)),
+        r,
+    )
+
+
+@needs_cc
+def test_builds_into_package_dir_when_writable_and_name_tracks_source(
+    monkeypatch, tmp_path, fresh_kernel
+):
+    pkg, cache = _isolate(monkeypatch, tmp_path, package_writable=True)
+    p = _ckernel.build()
+    assert p.parent == pkg and not cache.exists()
+    # an edited source gets a new name (the old library is never loaded for it)
+    src = tmp_path / "_kernel.c"
+    src.write_text(_ckernel.SOURCE.read_text() + "\n/* edited */\n")
+    monkeypatch.setattr(_ckernel, "SOURCE", src)
+    assert _ckernel.library_path() is None
+    p2 = _ckernel.build()
+    assert p2 != p and p2.is_file()
+
+
+@needs_cc
+def test_concurrent_builds_do_not_break(monkeypatch, tmp_path, fresh_kernel):
+    pkg, _ = _isolate(monkeypatch, tmp_path, package_writable=True)
+    paths, errors = [], []
+
+    def work():
+        try:
+            paths.append(_ckernel.build(force=True))
+        except Exception as e:  # pragma: no cover - reported below
+            errors.append(e)
+
+    threads = [threading.Thread(target=work) for _ in range(3)]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join()
+    assert not errors and len(set(paths)) == 1
+    assert _ckernel._bind(paths[0]).dn_abi() == _ckernel._ABI
+    assert [q.name for q in pkg.iterdir()] == [paths[0].name]
+
+
+def test_no_compiler_warns_once_and_falls_back(monkeypatch, tmp_path, fresh_kernel, caplog):
+    _isolate(monkeypatch, tmp_path, package_writable=True)
+    monkeypatch.setenv("CC", str(tmp_path / "no-such-cc"))
+    monkeypatch.setenv("DRAGNET_KERNEL", "auto")
+    rng = np.random.default_rng(0)
+    x = rng.uniform(0, 1, (40, 3))
+    r = rng.uniform(0.01, 0.1, 40)
+    with caplog.at_level(logging.WARNING, logger="dragnet.dem_hook._ckernel"):
+        a = bounding_volumes(x, r, small=r < 0.05)
+        b = bounding_volumes(x, r, small=r < 0.05)
+    warned = [rec for rec in caplog.records if "numpy path" in rec.getMessage()]
+    assert len(warned) == 1
+    np.testing.assert_array_equal(a.solid_area, b.solid_area)
+    monkeypatch.setenv("DRAGNET_KERNEL", "c")
+    with pytest.raises(_ckernel.KernelUnavailable, match="unavailable"):
+        _ckernel.load()
+
+
+def test_failed_compilation_falls_back(monkeypatch, tmp_path, fresh_kernel, caplog):
+    _isolate(monkeypatch, tmp_path, package_writable=True)
+    fake = tmp_path / "fake-cc"
+    fake.write_text("#!/bin/sh\necho 'fake-cc: broken' >&2\nexit 1\n")
+    fake.chmod(0o755)
+    monkeypatch.setenv("CC", str(fake))
+    monkeypatch.setenv("DRAGNET_KERNEL", "auto")
+    with caplog.at_level(logging.WARNING, logger="dragnet.dem_hook._ckernel"):
+        assert _ckernel.load() is None
+    assert "fake-cc: broken" in caplog.text
+    assert not list((tmp_path / "pkg").iterdir())  # no temp file left behind
+
+
+def test_import_compiles_nothing(tmp_path):
+    code = (
+        "import sys, dragnet, dragnet.dem_hook\n"
+        "assert 'dragnet.dem_hook._ckernel' not in sys.modules, 'kernel module imported'\n"
+    )
+    env = dict(os.environ, XDG_CACHE_HOME=str(tmp_path))
+    subprocess.run([sys.executable, "-c", code], check=True, env=env)
+    assert not (tmp_path / "dragnet").exists()
