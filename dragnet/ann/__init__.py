@@ -18,8 +18,9 @@ even numpy until a name is used.
 
 from __future__ import annotations
 
-import importlib
 from typing import TYPE_CHECKING
+
+from dragnet._lazy import attach
 
 if TYPE_CHECKING:  # pragma: no cover - for linters and type checkers
     from ._data import FEATURES, STUDY_FEATURES, TARGET, TrainingData, read_training_csv
@@ -141,14 +142,4 @@ _WHERE = {
 }
 
 
-def __getattr__(name: str):
-    mod = _WHERE.get(name)
-    if mod is None:
-        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
-    value = getattr(importlib.import_module(f"{__name__}.{mod}"), name)
-    globals()[name] = value
-    return value
-
-
-def __dir__():
-    return sorted(set(globals()) | set(__all__))
+__getattr__, __dir__ = attach(__name__, _WHERE, __all__)

@@ -18,7 +18,7 @@ import os
 import time
 import zipfile
 from dataclasses import dataclass, field
-from functools import lru_cache
+from functools import cached_property, lru_cache
 from pathlib import Path
 
 import numpy as np
@@ -111,17 +111,22 @@ class SkeletonField:
             )
         return out
 
-    def interpolate(self, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Trilinear ``(u_hat, lap_hat)`` at ``points`` (N, 3) [m] in ``[0, L]^3``."""
+    @cached_property
+    def _interpolator(self):
+        """Trilinear interpolator of ``(u_hat, lap_hat)``, built once per field."""
         from scipy.interpolate import RegularGridInterpolator
 
+        ax = np.linspace(0.0, self.L, self.n)
+        both = np.concatenate([self.u_hat, self.lap_hat], axis=-1)
+        return RegularGridInterpolator((ax, ax, ax), both)
+
+    def interpolate(self, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Trilinear ``(u_hat, lap_hat)`` at ``points`` (N, 3) [m] in ``[0, L]^3``."""
         pts = np.asarray(points, dtype=float).reshape(-1, 3)
         if np.any(pts < -1e-12 * self.L) or np.any(pts > self.L * (1 + 1e-12)):
             bad = pts[np.any((pts < 0) | (pts > self.L), axis=1)][0]
             raise ValueError(f"point {bad.tolist()} is outside the cell [0, {self.L}]^3")
-        ax = np.linspace(0.0, self.L, self.n)
-        both = np.concatenate([self.u_hat, self.lap_hat], axis=-1)
-        vals = RegularGridInterpolator((ax, ax, ax), both)(np.clip(pts, 0.0, self.L))
+        vals = self._interpolator(np.clip(pts, 0.0, self.L))
         return vals[:, :3], vals[:, 3:]
 
 
