@@ -301,3 +301,33 @@ def test_import_compiles_nothing(tmp_path):
     env = dict(os.environ, XDG_CACHE_HOME=str(tmp_path))
     subprocess.run([sys.executable, "-c", code], check=True, env=env)
     assert not (tmp_path / "dragnet").exists()
+
+
+@needs_cc
+@pytest.mark.parametrize("seed", range(6))
+def test_c_nearest_large_matches_numpy(monkeypatch, seed):
+    from dragnet.dem_hook._features import _nearest_large
+
+    rng = np.random.default_rng(seed)
+    n = int(rng.integers(1, 500))
+    x = rng.uniform(-1.0, 1.0, (n, 3)) * rng.uniform(0.01, 100.0)
+    r = rng.uniform(0.01, 0.3, n) * max(np.ptp(x), 1e-3)
+    if seed % 2:  # a lattice of equal spheres: exact ties go to the lowest index
+        x = np.round(x / np.ptp(x) * 4)
+        r = np.full(n, 0.3)
+    large = rng.uniform(size=n) < rng.uniform(0.05, 1.0)
+    large[0] = True
+    q = np.r_[rng.integers(0, n, 100), np.flatnonzero(large)[:5]]
+    monkeypatch.setenv("DRAGNET_KERNEL", "numpy")
+    a = _nearest_large(x, r, large, q)
+    monkeypatch.setenv("DRAGNET_KERNEL", "c")
+    b = _nearest_large(x, r, large, q)
+    np.testing.assert_array_equal(a, b)
+    # a query far outside the large spheres' grid
+    x2 = np.vstack([x, [[1e3, -1e3, 5e2]]])
+    r2 = np.r_[r, 0.01]
+    l2 = np.r_[large, False]
+    monkeypatch.setenv("DRAGNET_KERNEL", "numpy")
+    a = _nearest_large(x2, r2, l2, np.array([n]))
+    monkeypatch.setenv("DRAGNET_KERNEL", "c")
+    np.testing.assert_array_equal(_nearest_large(x2, r2, l2, np.array([n])), a)

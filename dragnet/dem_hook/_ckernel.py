@@ -28,7 +28,15 @@ from pathlib import Path
 
 import numpy as np
 
-__all__ = ["KernelUnavailable", "box_sums", "build", "kernel_mode", "library_path", "load"]
+__all__ = [
+    "KernelUnavailable",
+    "box_sums",
+    "build",
+    "kernel_mode",
+    "library_path",
+    "load",
+    "nearest_large",
+]
 
 log = logging.getLogger(__name__)
 
@@ -157,6 +165,11 @@ def _bind(path: Path):
     u8 = np.ctypeslib.ndpointer(dtype=np.uint8, flags="C_CONTIGUOUS")
     lib.dn_box_sums.restype = ctypes.c_int
     lib.dn_box_sums.argtypes = [ctypes.c_int64, f64, f64, u8, ctypes.c_int64, i64, f64, f64]
+    lib.dn_nearest_large.restype = ctypes.c_int
+    lib.dn_nearest_large.argtypes = [
+        *(ctypes.c_int64, f64, f64),
+        *(ctypes.c_int64, i64, ctypes.c_int64, i64, ctypes.c_double, i64),
+    ]
     return lib
 
 
@@ -206,6 +219,19 @@ def box_sums(lib, y, r, large, centre, half) -> np.ndarray:
     if rc != 0:
         raise MemoryError("dragnet C kernel: out of memory")
     return out
+
+
+def nearest_large(lib, x, r, large_idx, query, tol: float) -> np.ndarray:
+    """:func:`dragnet.dem_hook._features._nearest_large` for ``len(large_idx) >= 1``, (M,)."""
+    x = np.ascontiguousarray(x, dtype=np.float64)
+    r = np.ascontiguousarray(r, dtype=np.float64)
+    li = np.ascontiguousarray(large_idx, dtype=np.int64)
+    q = np.ascontiguousarray(query, dtype=np.int64)
+    out = np.empty(len(q), dtype=np.int64)
+    rc = lib.dn_nearest_large(len(x), x, r, len(li), li, len(q), q, float(tol), out)
+    if rc != 0:
+        raise MemoryError("dragnet C kernel: out of memory")
+    return out.astype(np.intp, copy=False)
 
 
 def main(argv=None) -> int:

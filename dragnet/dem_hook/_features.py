@@ -396,10 +396,15 @@ def _nearest_large(x: np.ndarray, r: np.ndarray, large: np.ndarray, query: np.nd
     out = np.full(len(query), -1, dtype=np.intp)
     if len(large_idx) == 0 or len(query) == 0:
         return out
-    tree = cKDTree(x[large_idx])
     rl = r[large_idx]
     rmax = float(rl.max())
     tol = _TIE_RTOL * 2.0 * rmax
+    from . import _ckernel
+
+    lib = _ckernel.load()
+    if lib is not None:  # a cell grid searched ring by ring, in C
+        return _ckernel.nearest_large(lib, x, r, large_idx, query, tol)
+    tree = cKDTree(x[large_idx])
     todo = np.arange(len(query))
     k = min(4, len(large_idx))
     while len(todo):

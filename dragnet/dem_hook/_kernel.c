@@ -263,6 +263,7 @@ typedef struct {
     int64_t *cstart;    /* (ncell + 1): first sorted sphere of each cell */
     double *px, *py, *pz, *pr, *pv, *pa; /* sorted spheres: position, radius, volume, area */
     double *pinv, *pr2, *pr3;            /* 1 / r, r^2, r^3 */
+    int64_t *pid;                        /* original index of each sorted sphere */
     double *sv_h, *sv_l, *sa_h, *sa_l;   /* (n + 1) prefix sums of pv, pa (double-double) */
 } grid_t;
 
@@ -271,6 +272,7 @@ static void grid_free(grid_t *g)
     free(g->cstart);
     free(g->px);
     free(g->sv_h);
+    free(g->pid);
     memset(g, 0, sizeof(*g));
 }
 
@@ -368,7 +370,8 @@ static int grid_build(grid_t *g, const double *y, const double *r, const int64_t
     int64_t *cid = malloc((size_t)(n > 0 ? n : 1) * sizeof(int64_t));
     g->px = malloc((size_t)(9 * n + 1) * sizeof(double));
     g->sv_h = malloc((size_t)(4 * (n + 1)) * sizeof(double));
-    if (!g->cstart || !cid || !g->px || !g->sv_h) {
+    g->pid = malloc((size_t)(n > 0 ? n : 1) * sizeof(int64_t));
+    if (!g->cstart || !cid || !g->px || !g->sv_h || !g->pid) {
         free(cid);
         grid_free(g);
         return -1;
@@ -410,6 +413,7 @@ static int grid_build(grid_t *g, const double *y, const double *r, const int64_t
         g->py[s] = p[1];
         g->pz[s] = p[2];
         g->pr[s] = ri;
+        g->pid[s] = idx[i];
         g->pv[s] = (4.0 / 3.0 * PI) * (ri * ri * ri);
         g->pa[s] = (4.0 * PI) * (ri * ri);
         g->pinv[s] = 1.0 / ri;
@@ -627,4 +631,103 @@ int dn_box_sums(int64_t n, const double *y, const double *r, const uint8_t *larg
     for (int k = 0; k < ng; ++k)
         grid_free(&grids[k]);
     return rc;
+}
+
+/* ------------------------------------------------------------------ nearest large sphere */
+/* gap |p - x_j| - r_j over the spheres of g in the cells at Chebyshev cell distance k of cell
+ * ci; with pick, the lowest original index among gaps <= limit instead of the smallest gap */
+static void ring_scan(const grid_t *g, const int64_t ci[3], int64_t k, const double p[3],
+                      double *gmin, int pick, double limit, int64_t *best)
+{
+    int64_t lo[3], hi[3];
+    for (int a = 0; a < 3; ++a) {
+        lo[a] = ci[a] - k;
+        hi[a] = ci[a] + k;
+    }
+    for (int64_t ix = lo[0] < 0 ? 0 : lo[0]; ix <= hi[0] && ix < g->nc[0]; ++ix) {
+        int edge_x = ix == lo[0] || ix == hi[0];
+        for (int64_t iy = lo[1] < 0 ? 0 : lo[1]; iy <= hi[1] && iy < g->nc[1]; ++iy) {
+            int edge_xy = edge_x || iy == lo[1] || iy == hi[1];
+            const int64_t *cs = g->cstart + (ix * g->nc[1] + iy) * g->nc[2];
+            /* on the ring's faces every z; inside it only the two end cells */
+            int64_t zs[2] = {lo[2], hi[2]};
+            int nz = edge_xy ? 1 : (k == 0 ? 1 : 2);
+            for (int q = 0; q < nz; ++q) {
+                int64_t z0, z1;
+                if (edge_xy) {
+                    z0 = lo[2] < 0 ? 0 : lo[2];
+                    z1 = hi[2] >= g->nc[2] ? g->nc[2] - 1 : hi[2];
+                } else {
+                    z0 = z1 = zs[q];
+                    if (z0 < 0 || z0 >= g->nc[2])
+                        continue;
+                }
+                if (z0 > z1)
+                    continue;
+                for (int64_t j = cs[z0]; j < cs[z1 + 1]; ++j) {
+                    double dx = g->px[j] - p[0], dy = g->py[j] - p[1], dz = g->pz[j] - p[2];
+                    double gap = sqrt(dx * dx + dy * dy + dz * dz) - g->pr[j];
+                    if (pick) {
+                        if (gap <= limit && g->pid[j] < *best)
+                            *best = g->pid[j];
+                    } else if (gap < *gmin) {
+                        *gmin = gap;
+                    }
+                }
+            }
+        }
+    }
+}
+
+/* nearest large sphere (smallest surface gap; gaps within tol of the smallest go to the lowest
+ * index) of the points x[query[q]]; large: indices of the large spheres (nl >= 1), ascending.
+ * out: (m,) original indices. Returns 0 or -1 (no memory). As _features._nearest_large. */
+int dn_nearest_large(int64_t n, const double *x, const double *r, int64_t nl,
+                     const int64_t *large, int64_t m, const int64_t *query, double tol,
+                     int64_t *out)
+{
+    (void)n;
+    if (m == 0)
+        return 0;
+    grid_t g;
+    double ext = 0.0, rmax = 0.0;
+    {
+        double lo[3] = {INFINITY, INFINITY, INFINITY}, hi[3] = {-INFINITY, -INFINITY, -INFINITY};
+        for (int64_t i = 0; i < nl; ++i) {
+            const double *p = x + 3 * large[i];
+            for (int a = 0; a < 3; ++a) {
+                if (p[a] < lo[a]) lo[a] = p[a];
+                if (p[a] > hi[a]) hi[a] = p[a];
+            }
+            if (r[large[i]] > rmax) rmax = r[large[i]];
+        }
+        for (int a = 0; a < 3; ++a)
+            if (hi[a] - lo[a] > ext) ext = hi[a] - lo[a];
+    }
+    /* cubes of about the spacing: a couple of spheres per cell */
+    double spacing = nl > 1 ? ext / cbrt((double)nl) : rmax;
+    if (grid_build(&g, x, r, large, nl, 0.5 * (spacing > rmax ? spacing : rmax)) != 0)
+        return -1;
+    int64_t kmax = g.nc[0] > g.nc[1] ? g.nc[0] : g.nc[1];
+    kmax = kmax > g.nc[2] ? kmax : g.nc[2];
+    for (int64_t q = 0; q < m; ++q) {
+        const double *p = x + 3 * query[q];
+        int64_t ci[3];
+        for (int a = 0; a < 3; ++a)
+            ci[a] = cell_of(p[a], g.lo[a], g.inv_w, g.nc[a]);
+        double gmin = INFINITY;
+        int64_t k = 0;
+        /* cells at ring distance >= k + 1 are >= k w away (up to the cell-assignment margin) */
+        for (;; ++k) {
+            ring_scan(&g, ci, k, p, &gmin, 0, 0.0, NULL);
+            if (k >= kmax || (double)k * g.w - g.margin - g.rmax > gmin + tol)
+                break;
+        }
+        int64_t best = INT64_MAX;
+        for (int64_t kk = 0; kk <= k; ++kk)
+            ring_scan(&g, ci, kk, p, &gmin, 1, gmin + tol, &best);
+        out[q] = best;
+    }
+    grid_free(&g);
+    return 0;
 }
