@@ -429,6 +429,27 @@ def test_cli_train_and_evaluate(tmp_path):
     assert any(f.endswith("training_curve.png") for f in ev["figures"])
 
 
+def test_log_target_leaves_out_nonpositive_drags_and_says_so(tmp_path, caplog):
+    from dragnet.ann import train_from_csv
+
+    path = _write_csv(tmp_path / "d.csv", 80, 3)
+    rows = path.read_text().splitlines()
+    cells = rows[5].split(",")
+    cells[1 + len(NAMES) + 1] = "-2e-06"  # fem_drag of case S-3-0004 (a Moffatt-eddy corner)
+    rows[5] = ",".join(cells)
+    path.write_text("\n".join(rows) + "\n")
+    with caplog.at_level("WARNING", logger="dragnet.ann._training"):
+        res = train_from_csv(path, max_epochs=2)
+    meta = res.model.metadata["data"]
+    assert meta["nonpositive_target_left_out"] == ["S-3-0004"]
+    assert meta["n_rows_used"] == 79 and "S-3-0004" not in res.model.case_ids
+    assert "1 rows with drag <= 0 left out" in caplog.text
+    with pytest.raises(ValueError, match="needs targets > 0"):  # the estimator itself refuses
+        from dragnet.ann import DragNetRegressor
+
+        DragNetRegressor(target_transform="log", max_epochs=1).fit(res.data.X, -res.data.y)
+
+
 @pytest.mark.parametrize(
     "args, message",
     [
@@ -466,7 +487,8 @@ def _shipped_rows_vs_grid() -> tuple[int, int]:
     from dragnet.dataset import grid_cases
 
     n_grid = len(grid_cases("all", clearance=2e-5))
-    return load_model().metadata["data"]["n_rows_used"], n_grid
+    data = load_model().metadata["data"]
+    return data["n_rows_used"] + len(data.get("nonpositive_target_left_out", ())), n_grid
 
 
 _ROWS, _GRID = _shipped_rows_vs_grid()

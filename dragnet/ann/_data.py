@@ -7,7 +7,7 @@ import hashlib
 import io
 import math
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
@@ -85,6 +85,25 @@ class TrainingData:
     def case_ids_sha256(self) -> str:
         """:func:`case_ids_sha256` of the rows."""
         return case_ids_sha256(self.case_ids)
+
+    def rows(self, keep) -> TrainingData:
+        """The data restricted to the rows where the boolean mask ``keep`` is true.
+
+        Rows left out are added to ``n_skipped``; the file's hash and row count stay.
+        """
+        keep = np.asarray(keep, dtype=bool)
+        if keep.shape != self.y.shape:
+            raise ValueError(f"mask of shape {keep.shape}, expected {self.y.shape}")
+        idx = np.flatnonzero(keep)
+        return replace(
+            self,
+            X=self.X[idx],
+            y=self.y[idx],
+            case_ids=tuple(self.case_ids[i] for i in idx),
+            columns={k: np.asarray(v)[idx] for k, v in self.columns.items()},
+            packing=tuple(self.packing[i] for i in idx),
+            n_skipped=self.n_skipped + int(keep.size - idx.size),
+        )
 
     def subset(self, case_ids: Sequence[str]) -> np.ndarray:
         """Row indices of ``case_ids`` (ValueError naming the ids that are missing)."""

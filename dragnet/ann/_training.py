@@ -8,6 +8,8 @@ import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
+import numpy as np
+
 from ._data import FEATURES, TrainingData, case_ids_sha256, read_training_csv
 from ._evaluate import Evaluation, evaluate_model
 from ._model import FORMAT_VERSION, DragModel
@@ -85,6 +87,21 @@ def train_from_csv(
 
     t0 = time.perf_counter()
     data = read_training_csv(data_path, features=features)
+    dropped = []
+    if target_transform == "log" and np.any(~(data.y > 0)):
+        # A few placements in the near-stagnant corners by the contacts of the skeleton (the
+        # Moffatt eddies) carry a tiny negative drag (|F| ~ 1e-6 dP L^2, both force
+        # estimates agree); the log target cannot hold them. They are left out of training
+        # and listed in the model's metadata; a DEM particle there gets a tiny positive drag.
+        pos = data.y > 0
+        dropped = [data.case_ids[i] for i in np.flatnonzero(~pos)]
+        log.warning(
+            "%s: %d rows with drag <= 0 left out (log target): %s",
+            data.path,
+            len(dropped),
+            ", ".join(dropped[:5]) + (" ..." if len(dropped) > 5 else ""),
+        )
+        data = data.rows(pos)
     if data.y.size < MIN_ROWS:
         raise ValueError(
             f"{data.path}: {data.y.size} usable rows; training needs at least {MIN_ROWS}"
@@ -117,6 +134,7 @@ def train_from_csv(
             "n_rows_file": data.n_rows,
             "n_rows_used": int(data.y.size),
             "n_rows_skipped": data.n_skipped,
+            "nonpositive_target_left_out": dropped,
             "case_ids_sha256": data.case_ids_sha256,
             "target": data.target_name,
             "packings": sorted(set(data.packing)),
