@@ -239,6 +239,7 @@ def test_builds_into_package_dir_when_writable_and_name_tracks_source(
     assert _ckernel.library_path() is None
     p2 = _ckernel.build()
     assert p2 != p and p2.is_file()
+    assert not p.exists()  # the library of the old source is removed from the package dir
 
 
 @needs_cc
@@ -331,3 +332,24 @@ def test_c_nearest_large_matches_numpy(monkeypatch, seed):
     a = _nearest_large(x2, r2, l2, np.array([n]))
     monkeypatch.setenv("DRAGNET_KERNEL", "c")
     np.testing.assert_array_equal(_nearest_large(x2, r2, l2, np.array([n])), a)
+
+
+@needs_cc
+@pytest.mark.parametrize("frac", [1.0, 0.5])
+def test_c_pair_symmetry_equal_spheres_and_boxes(monkeypatch, frac):
+    # equal spheres centred in equal boxes: each cut pair is computed once for both boxes
+    rng = np.random.default_rng(11)
+    g = np.arange(6) * 1.02
+    x = np.stack(np.meshgrid(g, g, g, indexing="ij"), -1).reshape(-1, 3)
+    x = x + rng.uniform(-0.02, 0.02, x.shape)
+    fines = rng.uniform(0, 5, (300, 3))
+    x = np.vstack([x, fines])
+    r = np.r_[np.full(216, 0.5), np.full(300, 0.05)]
+    large = r > 0.1
+    idx = np.flatnonzero(rng.uniform(size=len(x)) < frac)
+    side = np.where(large[idx], 2.0, 1.5)  # two box sizes: only equal ones pair up
+    assert_agree(
+        sums(monkeypatch, "numpy", x, r, large, idx, side),
+        sums(monkeypatch, "c", x, r, large, idx, side),
+        r,
+    )

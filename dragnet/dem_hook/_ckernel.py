@@ -15,6 +15,7 @@ if it can be built, else one warning and the numpy path), ``c`` (the C kernel or
 
 from __future__ import annotations
 
+import contextlib
 import ctypes
 import hashlib
 import logging
@@ -150,6 +151,11 @@ def build(force: bool = False) -> Path:
             if os.path.exists(tmp):
                 os.unlink(tmp)
         log.debug("built %s", target)
+        if d == _package_dir():  # libraries of older sources (the user cache may serve others)
+            for old in d.glob(f"_kernel-*{_suffix()}"):
+                if old.name != name:
+                    with contextlib.suppress(OSError):
+                        old.unlink()
         return target
     raise KernelUnavailable("could not build the C kernel: " + "; ".join(errors))
 

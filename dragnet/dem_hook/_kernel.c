@@ -30,10 +30,47 @@
 #define DN_COST_COLUMN 6.0
 #endif
 #ifndef DN_COST_CAND
-#define DN_COST_CAND 2.0
+#define DN_COST_CAND 4.0
 #endif
 
 int dn_abi(void) { return DN_ABI; }
+
+
+/* atan2(y, x) for x >= 0: Cephes' atan (rational approximation on |t| <= 0.66 after the
+ * reduction t = (n - d) / (n + d) about pi/4), within 2 ulp of glibc's and twice as fast; and
+ * the same on every platform (no libm dependence). */
+#define PIO2_HI 1.57079632679489655800e+00
+#define PIO2_LO 6.12323399573676603587e-17
+#define PIO4_HI 7.85398163397448278999e-01
+#define PIO4_LO 3.06161699786838301793e-17
+static inline double atan_red(double x)
+{
+    double z = x * x;
+    double p = (((-8.750608600031904122785e-1 * z - 1.615753718733365076637e1) * z
+                 - 7.500855792314704667340e1) * z - 1.228866684490136173410e2) * z
+               - 6.485021904942025371773e1;
+    double q = ((((z + 2.485846490142306297962e1) * z + 1.650270098316988542046e2) * z
+                 + 4.328810604912902668951e2) * z + 4.853903996359136964868e2) * z
+               + 1.945506571482613964425e2;
+    return x + x * (z * p / q);
+}
+
+static inline double atan2_pos(double y, double x)
+{
+    if (y < 0.0) /* only from rounding, for an angle about 0 */
+        return -atan2_pos(-y, x);
+    int swap = y > x;
+    double n = swap ? x : y, d = swap ? y : x;
+    if (!(d > 0.0))
+        return 0.0;
+    double r;
+    if (n <= 0.66 * d)
+        r = atan_red(n / d);
+    else
+        r = PIO4_HI + (atan_red((n - d) / (n + d)) + PIO4_LO);
+    return swap ? (PIO2_HI - r) + PIO2_LO : r;
+}
+#define atan2 atan2_pos
 
 /* ------------------------------------------------------------------ closed forms (unit ball) */
 /* _geometry._corner_unit: a, b, c >= 0, (a, b) != (0, 0), a^2 + b^2 + c^2 < 1.
@@ -443,24 +480,54 @@ static int grid_build(grid_t *g, const double *y, const double *r, const int64_t
 
 #define QUEUE 256
 
+/* Pair symmetry: a sphere j cut by the cube of sphere c has the same part in it as c in the
+ * cube of j when both cubes are centres of the query with the same half-side, the spheres have
+ * the same radius and group (|y_j - y_c| = |y_c - y_j| exactly): computed once, for the cube
+ * visited first, and added to both. */
+typedef struct {
+    const int64_t *box_of; /* (n,): cube centred on each sphere, -1 if none (NULL: off) */
+    const int64_t *rank;   /* (m,): position of each cube in the visiting order */
+    const double *h;       /* (m,) half-sides */
+    double *out;           /* (5, m) */
+    int64_t m, q, c;       /* cubes, current cube, its centre sphere */
+    double rc;             /* radius of c */
+    int same_group;        /* c belongs to the grid's group */
+    int group_large;
+} pairs_t;
+
 static void flush_cuts(const grid_t *g, const int64_t *queue, int nq, double cx, double cy,
-                       double cz, double h, double *vol, double *area)
+                       double cz, double h, const pairs_t *P, double *vol, double *area)
 {
     double v = *vol, s = *area;
     for (int k = 0; k < nq; ++k) {
         int64_t j = queue[k];
+        int64_t q2 = -1;
+        if (P->box_of && P->same_group && g->pr[j] == P->rc) {
+            q2 = P->box_of[g->pid[j]];
+            if (q2 >= 0 && (q2 == P->q || P->h[q2] != h))
+                q2 = -1;
+            if (q2 >= 0 && P->rank[q2] < P->rank[P->q])
+                continue; /* added when the cube of j was visited */
+        }
         double cv, ca;
         cut_sphere(fabs(g->px[j] - cx), fabs(g->py[j] - cy), fabs(g->pz[j] - cz), g->pinv[j],
                    g->pr2[j], g->pr3[j], h, &cv, &ca);
         v += cv;
         s += ca;
+        if (q2 >= 0) {
+            P->out[q2] += cv;
+            P->out[P->m + q2] += ca;
+            if (P->group_large)
+                P->out[2 * P->m + q2] += cv;
+        }
     }
     *vol = v;
     *area = s;
 }
 
 /* sums over the spheres of g in the cube of half-side h centred at c */
-static void grid_query(const grid_t *g, const double c[3], double h, double *vol, double *area)
+static void grid_query(const grid_t *g, const double c[3], double h, const pairs_t *P,
+                       double *vol, double *area)
 {
     double v = 0.0, s = 0.0; /* classified one by one */
     double iv = 0.0, is = 0.0; /* from prefix sums */
@@ -532,14 +599,14 @@ static void grid_query(const grid_t *g, const double c[3], double h, double *vol
                     queue[nq] = j;
                     nq += !in && d < rj;
                     if (nq == QUEUE) {
-                        flush_cuts(g, queue, nq, cx, cy, cz, h, &v, &s);
+                        flush_cuts(g, queue, nq, cx, cy, cz, h, P, &v, &s);
                         nq = 0;
                     }
                 }
             }
         }
     }
-    flush_cuts(g, queue, nq, cx, cy, cz, h, &v, &s);
+    flush_cuts(g, queue, nq, cx, cy, cz, h, P, &v, &s);
     *vol = v + iv;
     *area = s + is;
 }
@@ -612,13 +679,47 @@ int dn_box_sums(int64_t n, const double *y, const double *r, const uint8_t *larg
         }
         free(key);
     }
+    /* pair symmetry (off if a sphere is the centre of two cubes) */
+    int64_t *box_of = NULL, *rank = NULL;
     if (rc == 0) {
+        box_of = malloc((size_t)n * sizeof(int64_t));
+        rank = malloc((size_t)m * sizeof(int64_t));
+        if (box_of && rank) {
+            for (int64_t i = 0; i < n; ++i)
+                box_of[i] = -1;
+            for (int64_t q = 0; q < m && box_of; ++q) {
+                if (box_of[centre[q]] >= 0) {
+                    free(box_of);
+                    box_of = NULL;
+                } else {
+                    box_of[centre[q]] = q;
+                }
+            }
+            for (int64_t t = 0; t < m; ++t)
+                rank[visit[t]] = t;
+        } else {
+            free(box_of);
+            box_of = NULL;
+        }
+    }
+    if (rc == 0) {
+        pairs_t P;
+        P.box_of = box_of;
+        P.rank = rank;
+        P.h = h;
+        P.out = out;
+        P.m = m;
         for (int64_t t = 0; t < m; ++t) {
             int64_t q = visit[t];
             const double *c = y + 3 * centre[q];
+            P.q = q;
+            P.c = centre[q];
+            P.rc = r[centre[q]];
             for (int k = 0; k < ng; ++k) {
                 double v, s;
-                grid_query(&grids[k], c, h[q], &v, &s);
+                P.group_large = is_large[k];
+                P.same_group = (large[centre[q]] != 0) == is_large[k];
+                grid_query(&grids[k], c, h[q], &P, &v, &s);
                 out[q] += v;
                 out[m + q] += s;
                 if (is_large[k])
@@ -626,6 +727,8 @@ int dn_box_sums(int64_t n, const double *y, const double *r, const uint8_t *larg
             }
         }
     }
+    free(box_of);
+    free(rank);
     free(visit);
     free(cnt);
     for (int k = 0; k < ng; ++k)
