@@ -353,3 +353,29 @@ def test_c_pair_symmetry_equal_spheres_and_boxes(monkeypatch, frac):
         sums(monkeypatch, "c", x, r, large, idx, side),
         r,
     )
+
+
+def test_zero_gradient_particles_keep_the_single_frame(monkeypatch):
+    # a seepage column: gradient along -z of varying size, zero for particles outside it
+    from dragnet.dem_hook import _features
+
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
+    from bench_predict import assembly, bench_model
+
+    model, _ = bench_model()
+    x, r = assembly(2000)
+    rng = np.random.default_rng(5)
+    g = np.zeros((len(x), 3))
+    g[:, 2] = -rng.uniform(50.0, 150.0, len(x))
+    out = x[:, 2] < np.quantile(x[:, 2], 0.1)
+    g0 = g.copy()
+    g0[out] = 0.0
+    ref = predict_drag(x, r, g, model=model, out_of_range="clip")
+
+    def no_rotated_boxes(*a, **k):
+        raise AssertionError("per-particle frames used")
+
+    monkeypatch.setattr(_features, "_pairs", no_rotated_boxes)
+    f = predict_drag(x, r, g0, model=model, out_of_range="clip")
+    assert np.all(f[out] == 0.0)
+    np.testing.assert_allclose(f[~out], ref[~out], rtol=1e-12, atol=0)

@@ -158,7 +158,8 @@ def predict_drag(
     pressure_gradient : array_like, shape (3,) or (N, 3)
         Driving pressure gradient ∇p − ρ_w g [Pa/m] (hydrostatic part removed: buoyancy is
         not drag), one for all particles or one per particle (e.g. from a Darcy model).
-        A zero gradient gives zero force.
+        A zero gradient gives zero force (and the particle's box the flow frame of the first
+        particle with a gradient: one direction for all the others keeps the fast path).
     model : optional
         Drag model with ``feature_names``, ``input_min``, ``input_max``, ``length_scale`` and
         ``predict(X) -> (N,)``; default :func:`default_model` (loaded once, then cached).
@@ -214,6 +215,12 @@ def predict_drag(
     gnorm = np.linalg.norm(g, axis=1)
     flow = -g  # fluid flows down the gradient and drags the particles with it
     unit = flow / np.where(gnorm > 0, gnorm, 1.0)[:, None] + 0.0  # + 0.0: no -0.0
+    zero = gnorm == 0
+    if zero.any() and not zero.all():
+        # a particle without gradient gets no force whatever its box: give its box the frame of
+        # a driven particle, so that one flow direction for all the driven ones still means one
+        # frame for all boxes (the fast path; e.g. fines that left a seepage column)
+        flow = np.where(zero[:, None], flow[int(np.argmin(zero))], flow)
     forces = np.zeros((n, 3))
     timings = {}
 
