@@ -38,6 +38,14 @@ Neighbours
     numpy); with per-particle frames, from ``cKDTree.query_ball_point`` in the Euclidean ball
     of radius half-diagonal + largest radius. Candidates are then filtered exactly. The nearest
     large particle comes from ``cKDTree.query`` on the large particles.
+Compiled kernel
+    With one flow frame, the box sums and the nearest large particle are computed by a small C
+    kernel (``_kernel.c`` through ctypes, :mod:`._ckernel`; built on first use): cell grids
+    per group, prefix sums for the cells wholly inside a box, the same closed forms (corner
+    and edge pieces by Gauss–Bonnet, with fewer arctangents), and each cut pair of equal
+    spheres in equal boxes computed once for both. It agrees with the numpy path to ~1e-12
+    (summation order differs). ``DRAGNET_KERNEL=numpy`` forces the numpy path; without a C
+    compiler it is used after one warning.
 
 Positions are used as given: no periodic images are added (a periodic DEM cell must pass the
 images of the particles near its boundary).
@@ -431,6 +439,8 @@ def _box_sums(x, r, large, centre, side, R, single: bool):
     ``R`` is (3, 3) if ``single`` (one flow frame for all boxes) else (M, 3, 3).
     Returns solid volume, solid area, skeleton volume, own volume, own area, each (M,).
     Large and small particles are searched in separate trees, each with its own radius margin.
+    With one frame the C kernel does it all (:func:`._ckernel.box_sums`), unless
+    ``DRAGNET_KERNEL=numpy`` or it cannot be built.
     """
     m = len(centre)
     if m == 0:

@@ -485,13 +485,13 @@ static int grid_build(grid_t *g, const double *y, const double *r, const int64_t
  * the same radius and group (|y_j - y_c| = |y_c - y_j| exactly): computed once, for the cube
  * visited first, and added to both. */
 typedef struct {
-    const int64_t *box_of; /* (n,): cube centred on each sphere, -1 if none (NULL: off) */
-    const int64_t *rank;   /* (m,): position of each cube in the visiting order */
-    const double *h;       /* (m,) half-sides */
-    double *out;           /* (5, m) */
-    int64_t m, q, c;       /* cubes, current cube, its centre sphere */
-    double rc;             /* radius of c */
-    int same_group;        /* c belongs to the grid's group */
+    const int64_t *box;   /* per sorted sphere of the grid: its cube, -1 if none (NULL: off) */
+    const int64_t *rank;  /* per sorted sphere: position of its cube in the visiting order */
+    const double *h;      /* per sorted sphere: half-side of its cube */
+    double *out;          /* (5, m) */
+    int64_t m, q, qrank;  /* cubes, current cube and its position in the visiting order */
+    double rc;            /* radius of the cube's centre sphere */
+    int same_group;       /* that sphere belongs to the grid's group */
     int group_large;
 } pairs_t;
 
@@ -502,11 +502,11 @@ static void flush_cuts(const grid_t *g, const int64_t *queue, int nq, double cx,
     for (int k = 0; k < nq; ++k) {
         int64_t j = queue[k];
         int64_t q2 = -1;
-        if (P->box_of && P->same_group && g->pr[j] == P->rc) {
-            q2 = P->box_of[g->pid[j]];
-            if (q2 >= 0 && (q2 == P->q || P->h[q2] != h))
+        if (P->box && P->same_group && g->pr[j] == P->rc) {
+            q2 = P->box[j];
+            if (q2 >= 0 && (q2 == P->q || P->h[j] != h))
                 q2 = -1;
-            if (q2 >= 0 && P->rank[q2] < P->rank[P->q])
+            if (q2 >= 0 && P->rank[j] < P->qrank)
                 continue; /* added when the cube of j was visited */
         }
         double cv, ca;
@@ -679,44 +679,58 @@ int dn_box_sums(int64_t n, const double *y, const double *r, const uint8_t *larg
         }
         free(key);
     }
-    /* pair symmetry (off if a sphere is the centre of two cubes) */
-    int64_t *box_of = NULL, *rank = NULL;
+    /* pair symmetry (off if a sphere is the centre of two cubes): per sorted sphere of each
+     * grid, its cube, that cube's rank in the visiting order and half-side */
+    int64_t *box_of = NULL, *rank = NULL, *gbox[2] = {NULL, NULL}, *grank[2] = {NULL, NULL};
+    double *gh[2] = {NULL, NULL};
+    int sym = 0;
     if (rc == 0) {
         box_of = malloc((size_t)n * sizeof(int64_t));
         rank = malloc((size_t)m * sizeof(int64_t));
-        if (box_of && rank) {
+        sym = box_of && rank;
+        if (sym) {
             for (int64_t i = 0; i < n; ++i)
                 box_of[i] = -1;
-            for (int64_t q = 0; q < m && box_of; ++q) {
-                if (box_of[centre[q]] >= 0) {
-                    free(box_of);
-                    box_of = NULL;
-                } else {
-                    box_of[centre[q]] = q;
-                }
+            for (int64_t q = 0; q < m && sym; ++q) {
+                if (box_of[centre[q]] >= 0)
+                    sym = 0;
+                box_of[centre[q]] = q;
             }
             for (int64_t t = 0; t < m; ++t)
                 rank[visit[t]] = t;
-        } else {
-            free(box_of);
-            box_of = NULL;
+        }
+        for (int k = 0; k < ng && sym; ++k) {
+            int64_t gn = grids[k].n;
+            gbox[k] = malloc((size_t)gn * sizeof(int64_t));
+            grank[k] = malloc((size_t)gn * sizeof(int64_t));
+            gh[k] = malloc((size_t)gn * sizeof(double));
+            if (!gbox[k] || !grank[k] || !gh[k]) {
+                sym = 0;
+                break;
+            }
+            for (int64_t j = 0; j < gn; ++j) {
+                int64_t q = box_of[grids[k].pid[j]];
+                gbox[k][j] = q;
+                grank[k][j] = q >= 0 ? rank[q] : -1;
+                gh[k][j] = q >= 0 ? h[q] : 0.0;
+            }
         }
     }
     if (rc == 0) {
         pairs_t P;
-        P.box_of = box_of;
-        P.rank = rank;
-        P.h = h;
         P.out = out;
         P.m = m;
         for (int64_t t = 0; t < m; ++t) {
             int64_t q = visit[t];
             const double *c = y + 3 * centre[q];
             P.q = q;
-            P.c = centre[q];
+            P.qrank = t;
             P.rc = r[centre[q]];
             for (int k = 0; k < ng; ++k) {
                 double v, s;
+                P.box = sym ? gbox[k] : NULL;
+                P.rank = grank[k];
+                P.h = gh[k];
                 P.group_large = is_large[k];
                 P.same_group = (large[centre[q]] != 0) == is_large[k];
                 grid_query(&grids[k], c, h[q], &P, &v, &s);
@@ -726,6 +740,11 @@ int dn_box_sums(int64_t n, const double *y, const double *r, const uint8_t *larg
                     out[2 * m + q] += v;
             }
         }
+    }
+    for (int k = 0; k < 2; ++k) {
+        free(gbox[k]);
+        free(grank[k]);
+        free(gh[k]);
     }
     free(box_of);
     free(rank);
