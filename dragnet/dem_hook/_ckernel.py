@@ -20,6 +20,7 @@ import ctypes
 import hashlib
 import logging
 import os
+import shlex
 import shutil
 import subprocess
 import sys
@@ -98,14 +99,14 @@ def library_path() -> Path | None:
     return None
 
 
-def _compiler() -> str | None:
-    cc = os.environ.get("CC")
+def _compiler() -> list[str] | None:
+    cc = os.environ.get("CC", "").strip()
     if cc:
-        return cc
+        return shlex.split(cc)  # e.g. CC="ccache gcc"
     for c in ("cc", "gcc", "clang"):
         p = shutil.which(c)
         if p:
-            return p
+            return [p]
     return None
 
 
@@ -134,7 +135,7 @@ def build(force: bool = False) -> Path:
             continue
         fd, tmp = tempfile.mkstemp(prefix=f".{name}.", suffix=".tmp", dir=d)
         os.close(fd)
-        cmd = [cc, *CFLAGS, "-o", tmp, str(SOURCE), *LIBS]
+        cmd = [*cc, *CFLAGS, "-o", tmp, str(SOURCE), *LIBS]
         try:
             p = subprocess.run(cmd, capture_output=True, text=True, timeout=300)
             if p.returncode != 0:

@@ -13,6 +13,15 @@
  * cube, whose sums come from prefix sums (double-double, so that differences keep full
  * relative precision); the other cells' spheres are classified one by one exactly as in the
  * numpy path (inside: d <= -r; cut: |d| < r; d = Chebyshev distance to the box surface).
+ * A cut pair of equal spheres centred in equal cubes is computed once for both cubes.
+ *
+ * Differences from the numpy formulas (same quantities to ~1e-15): the corner and edge pieces
+ * use the Gauss-Bonnet form of the spherical part (6 and 3 arctangents instead of 10 and 4),
+ * and atan2 is a Cephes-style rational approximation (within 2 ulp of glibc's; no libm
+ * dependence, so results do not change with the C library).
+ *
+ * dn_nearest_large: the nearest large sphere by surface gap, ties to the lowest index, as
+ * _features._nearest_large, by a ring search in a cell grid.
  *
  * Built by dragnet/dem_hook/_ckernel.py with  cc -O3 -fPIC -shared -std=c99 -ffp-contract=off.
  */
