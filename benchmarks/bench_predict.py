@@ -85,6 +85,16 @@ def machine_speed() -> float:
     return best / a.size * 1e9
 
 
+def kernel_name() -> str:
+    """Which box-sum implementation ``predict_drag`` uses here (``DRAGNET_KERNEL``)."""
+    from dragnet.dem_hook import _ckernel
+
+    try:
+        return "C kernel" if _ckernel.load() is not None else "numpy"
+    except (RuntimeError, ValueError) as e:
+        return f"unavailable ({e})"
+
+
 def run(sizes, repeat: int, fines_per_pore: int, model, targets: str = "all") -> list[dict]:
     """Best-of-``repeat`` wall and CPU seconds of one ``predict_drag`` call per size."""
     from dragnet.dem_hook import predict_drag
@@ -153,7 +163,8 @@ def main(argv=None) -> int:
         f"# {platform.node()} {platform.machine()}, {os.cpu_count()} cores, load average "
         f"{os.getloadavg()[0]:.1f}; python {platform.python_version()}, numpy {np.__version__}; "
         f"float64 multiply {machine_speed():.2f} ns/element",
-        f"# model: {what}; fines per pore: {args.fines_per_pore}; best of {args.repeat} (by CPU)",
+        f"# model: {what}; fines per pore: {args.fines_per_pore}; best of {args.repeat} (by CPU); "
+        f"box sums: {kernel_name()}",
         "# rate = N / CPU seconds (wall/CPU > 1: the cores are shared); the split is the share",
         "# of wall time in small-particle boxes (features), the network, large-particle boxes",
         f"{'N':>8} {'small':>7} {'large':>7} {'targets':>7} {'wall s':>8} {'CPU s':>8} "

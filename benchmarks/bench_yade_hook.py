@@ -66,12 +66,25 @@ O.dt = cfg.dt_safety * u.PWaveTimeStep()
 col = SeepageColumn(np.linspace(0, H, 5), L * L, 0.0, H, rho_s=cfg.rho_s)
 img = MirrorImages((0, 0), (L, L), margin=1.5 * cfg.D) if images else None
 cp = DragCoupling(law, every=every, flow=col, images=img)
+pd = {"wall": 0.0, "cpu": 0.0, "calls": 0}
+if cp.forces._predict is not None:  # time predict_drag inside the law
+    _inner = cp.forces._predict
+    def _timed(*a, **k):
+        t, c = time.perf_counter(), time.process_time()
+        try:
+            return _inner(*a, **k)
+        finally:
+            pd["wall"] += time.perf_counter() - t
+            pd["cpu"] += time.process_time() - c
+            pd["calls"] += 1
+    cp.forces._predict = _timed
 runner = cp.install()
 for _ in range(2 * every):  # warm-up (dolfinx JIT is cached, first predict_drag, collider)
     O.step()
 t_on, t_off, n_on, n_off = 0.0, 0.0, 0, 0
 c_on, c_off = 0.0, 0.0
 calls0 = dict(cp.stats)
+pd0 = dict(pd)
 for b in range(2 * blocks):
     on = b % 2 == 0
     runner.dead = not on
@@ -96,6 +109,8 @@ print(json.dumps(dict(
     forces_ms=1e3 * st["forces"] / c, apply_ms=1e3 * st["apply"] / c,
     hook_share_of_k_steps=st["total"] / c / (st["total"] / c + every * t_off / n_off),
     hook_cpu_ms=1e3 * st["cpu"] / c,
+    predict_ms=1e3 * (pd["wall"] - pd0["wall"]) / c,
+    predict_cpu_ms=1e3 * (pd["cpu"] - pd0["cpu"]) / c,
     hook_cpu_share_of_k_steps=st["cpu"] / c / (st["cpu"] / c + every * c_off / n_off),
 )))
 """
@@ -116,6 +131,16 @@ def run_one(law, n_fines, every, block, blocks, images):
     return json.loads(p.stdout.strip().splitlines()[-1])
 
 
+def kernel_name() -> str:
+    """Which box-sum implementation ``predict_drag`` uses here (``DRAGNET_KERNEL``)."""
+    from dragnet.dem_hook import _ckernel
+
+    try:
+        return "C kernel" if _ckernel.load() is not None else "numpy"
+    except (RuntimeError, ValueError) as e:
+        return f"unavailable ({e})"
+
+
 def fmt(r) -> str:
     name = r["law"] + (" +images" if r["images"] else "")
     return (
@@ -126,6 +151,11 @@ def fmt(r) -> str:
         f"{r['hook_ms']:8.2f} ms/call (read {r['read_ms']:.2f}, law {r['forces_ms']:.2f}, "
         f"setPermF {r['apply_ms']:.2f}), CPU {r['hook_cpu_ms']:.2f} ms/call = "
         f"{100 * r['hook_cpu_share_of_k_steps']:5.1f} % of hook + k steps"
+        + (
+            f" | predict_drag {r['predict_ms']:.2f} ms/call, CPU {r['predict_cpu_ms']:.2f}"
+            if r.get("predict_ms")
+            else ""
+        )
     )
 
 
@@ -147,7 +177,8 @@ def main(argv=None) -> int:
         "# OMP_NUM_THREADS=1 .venv/bin/python benchmarks/bench_yade_hook.py "
         + " ".join(argv if argv is not None else sys.argv[1:]),
         f"# {time.strftime('%Y-%m-%d')}, {platform.platform()}, {os.cpu_count()} cores "
-        "(shared with a background dataset sweep)",
+        f"(shared with a background dataset sweep), load average {os.getloadavg()[0]:.1f} at "
+        f"the start; box sums: {kernel_name()}",
     ]
     recs = []
     for law in args.laws:
@@ -158,6 +189,7 @@ def main(argv=None) -> int:
             recs.append(r)
             lines.append(fmt(r))
             print(lines[-1], flush=True)
+    lines.append(f"# load average {os.getloadavg()[0]:.1f} at the end")
     if args.json:
         print(json.dumps(recs))
     if args.out:

@@ -133,7 +133,11 @@ def build(force: bool = False) -> Path:
         if not _writable(d):
             errors.append(f"{d}: not writable")
             continue
-        fd, tmp = tempfile.mkstemp(prefix=f".{name}.", suffix=".tmp", dir=d)
+        try:
+            fd, tmp = tempfile.mkstemp(prefix=f".{name}.", suffix=".tmp", dir=d)
+        except OSError as e:
+            errors.append(f"{d}: {e}")
+            continue
         os.close(fd)
         cmd = [*cc, *CFLAGS, "-o", tmp, str(SOURCE), *LIBS]
         try:
