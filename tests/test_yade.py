@@ -107,6 +107,14 @@ def test_drag_coupling_adapter(tmp_path):
             cp.uninstall()
             out["n_engines"] = len(O.engines)
             out["t"] = O.time
+            from dragnet.coupling import FluidForces
+            ff = FluidForces("cgm_s", buoyancy=False)
+            out["ff_same"] = DragCoupling(ff, every=5).forces is ff
+            try:
+                DragCoupling(ff, mu=1e-3)
+                out["ff_err"] = ""
+            except TypeError as e:
+                out["ff_err"] = str(e)
             print(json.dumps(out))
             """
         )
@@ -128,6 +136,7 @@ def test_drag_coupling_adapter(tmp_path):
     assert s["read_axes"] == [0, 1, 2] and s["pos"][2] == [2, 0, 0]
     assert s["dyn_after"] == [0] and s["erased"] == [1] and s["last_forces_shape"] == [1, 3]
     assert s["n_engines"] == 2
+    assert s["ff_same"] and "FluidForces arguments ['mu']" in s["ff_err"]
 
 
 def _suffusion(tmp_path, law, *extra, duration="0.05"):

@@ -33,8 +33,6 @@ from collections.abc import Callable, Iterable
 
 import numpy as np
 
-from dragnet.cgm import MU_WATER, RHO_W
-
 __all__ = ["DragCoupling", "import_yade", "engine_of"]
 
 _COUNTER = itertools.count()
@@ -64,27 +62,14 @@ class DragCoupling:
 
     Parameters
     ----------
-    law : {"network", "cgm_v", "cgm_s", "stokes"} or callable
-        Drag law of :class:`dragnet.coupling.FluidForces` (default: ``predict_drag``).
+    law : {"network", "cgm_v", "cgm_s", "stokes"}, callable or FluidForces
+        Drag law of :class:`dragnet.coupling.FluidForces` (default: ``predict_drag``), or a
+        ready :class:`~dragnet.coupling.FluidForces` (then no ``**fluid`` arguments).
     every : int
         Update period k in DEM steps (``PyRunner.iterPeriod``).
-    flow : provider, optional
-        Flow provider (``local(positions)``, optional ``update(positions, radii)``); default
-        still water.
     ids : iterable of int, optional
         Bodies that receive forces; default every dynamic sphere. Every sphere (fixed ones
         included) is passed to the flow provider and to the law as the flow domain.
-    gravity : array_like, optional
-        Gravity for the buoyancy; default ``NewtonIntegrator.gravity``.
-    buoyancy : bool
-        Apply ``−ρ_w V g``.
-    rho_w, mu : float
-        Water density and viscosity.
-    force_scale : float
-        Factor on every fluid force (density scaling: the factor on the densities).
-    model, predict_kwargs, images
-        For ``law="network"``: ``predict_drag``'s ``model`` and other keyword arguments, and
-        neighbour-only images across lateral boundaries (:class:`dragnet.coupling.FluidForces`).
     on_state : callable, optional
         ``on_state(coupling, positions) -> ids to erase or None``, called after each read with
         the positions of :attr:`sphere_ids`; erased bodies are dropped before the forces.
@@ -94,6 +79,10 @@ class DragCoupling:
         Coordinates to read (one bulk call each); the others are NaN. Default: only the column
         axis for the per-cell laws ``"cgm_v"``/``"cgm_s"`` with a flow provider that has an
         ``axis`` (:class:`dragnet.coupling.SeepageColumn`), all three otherwise.
+    **fluid
+        Parameters of :class:`dragnet.coupling.FluidForces` (``flow``, ``gravity``,
+        ``buoyancy``, ``rho_w``, ``mu``, ``force_scale``, ``model``, ``predict_kwargs``,
+        ``images``). ``gravity`` defaults to ``NewtonIntegrator.gravity`` (for the buoyancy).
 
     Attributes
     ----------
@@ -109,22 +98,14 @@ class DragCoupling:
 
     def __init__(
         self,
-        law: str | Callable = "network",
+        law="network",
         *,
         every: int = 10,
-        flow=None,
         ids: Iterable[int] | None = None,
-        gravity=None,
-        buoyancy: bool = True,
-        rho_w: float = RHO_W,
-        mu: float = MU_WATER,
-        force_scale: float = 1.0,
-        model=None,
-        predict_kwargs: dict | None = None,
-        images: Callable | None = None,
         on_state: Callable | None = None,
         wrap_periodic: bool = False,
         read_axes: tuple[int, ...] | None = None,
+        **fluid,
     ):
         from dragnet.coupling import FluidForces
 
@@ -132,21 +113,19 @@ class DragCoupling:
             raise ValueError(f"every must be >= 1 (PyRunner iterPeriod=0 never runs), got {every}")
         self.every = int(every)
         self._yade = import_yade()
-        if gravity is None:
-            newton = engine_of("NewtonIntegrator")
-            gravity = tuple(newton.gravity) if newton is not None else (0.0, 0.0, -9.81)
-        self.forces = FluidForces(
-            law,
-            flow=flow,
-            gravity=gravity,
-            buoyancy=buoyancy,
-            rho_w=rho_w,
-            mu=mu,
-            force_scale=force_scale,
-            model=model,
-            predict_kwargs=predict_kwargs,
-            images=images,
-        )
+        if isinstance(law, FluidForces):
+            if fluid:
+                raise TypeError(
+                    f"DragCoupling got a FluidForces and FluidForces arguments {sorted(fluid)}: "
+                    "set them on the FluidForces"
+                )
+            self.forces = law
+        else:
+            if fluid.get("gravity") is None:
+                newton = engine_of("NewtonIntegrator")
+                fluid["gravity"] = tuple(newton.gravity) if newton is not None else (0, 0, -9.81)
+            self.forces = FluidForces(law, **fluid)
+        law = self.forces.law
         self._ids_wanted = None if ids is None else set(int(i) for i in ids)
         self.on_state = on_state
         self.wrap_periodic = bool(wrap_periodic)
