@@ -96,6 +96,29 @@ def test_small_sphere_drag_between_cgm_bounds_sc_centre(coarse_results):
     assert f["cgm_v"] < res.small_drag_normalized < 1.5 * f["cgm_s"]
 
 
+def test_iterative_solver_reproduces_direct_forces_with_few_iterations(coarse_results):
+    # GMRES + block upper-triangular preconditioner (benchmarks/bench_iterative.py): the same
+    # forces as MUMPS, and iterations that barely grow with the mesh
+    cm, ref = coarse_results["BCC"]
+    res = solve_mesh(cm, StokesParams(solver="iterative"))
+    assert res.solver.kind == "iterative" and res.solver.converged_reason > 0
+    assert res.solver.residual < 1e-9
+    for fi, fd in zip(res.forces, ref.forces, strict=True):
+        np.testing.assert_allclose(fi.F, fd.F, rtol=1e-6, atol=1e-6 * abs(fd.F[1]))
+    assert res.small_drag_normalized == pytest.approx(ref.small_drag_normalized, rel=1e-6)
+    assert res.balance_error_variational < 1e-7
+    coarser = mesh_cell(UnitCell.from_params("BCC", **CASES["BCC"]), MeshParams(scale=2.5))
+    res_c = solve_mesh(coarser, StokesParams(solver="iterative"))
+    assert res.n_dofs > 2 * res_c.n_dofs
+    assert res.solver.iterations < 1.5 * res_c.solver.iterations
+
+
+def test_iterative_solver_raises_when_it_does_not_converge(coarse_results):
+    cm, _ = coarse_results["BCC"]
+    with pytest.raises(RuntimeError, match="did not converge"):
+        solve_mesh(cm, StokesParams(solver="iterative", max_it=5))
+
+
 def test_richardson_recovers_known_order():
     f = [1 + 0.3 * h**2 for h in (1.0, 1 / 1.3, 1 / 1.69)]
     p, finf, assumed = richardson(*f, 1.3)

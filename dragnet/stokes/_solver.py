@@ -345,35 +345,89 @@ def _mpc_matrix_nest(a, mpcs, bcs):
     return A
 
 
-def _ksp_minres(comm, A, P, params, nullspace=None):
+#: PETSc options prefix of the iterative solver (its defaults below can be overridden with it)
+ITERATIVE_PREFIX = "dragnet_iterative_"
+
+#: Defaults of the iterative solver (``benchmarks/bench_iterative.py``): right-preconditioned
+#: GMRES with the block upper-triangular preconditioner [[A, Bᵀ], [0, -Mp/μ]]. MINRES with the
+#: block-diagonal one needs ~1.5x the iterations on these cells, because the pressure mass matrix
+#: is only a fair approximation of the Schur complement here (exact blocks still take ~90
+#: iterations: narrow gaps near contacts); the triangular form recovers part of that. The
+#: viscous block gets one BoomerAMG V-cycle: nodal coarsening, one level of aggressive
+#: coarsening (cheaper cycles, same iterations) and Chebyshev smoothing (cheaper than hybrid
+#: Gauss-Seidel per iteration). The old preconditioner is
+#: ``-dragnet_iterative_ksp_type minres -dragnet_iterative_pc_fieldsplit_schur_fact_type diag``.
+ITERATIVE_DEFAULTS = {
+    "ksp_type": "gmres",
+    "ksp_pc_side": "right",
+    "ksp_gmres_restart": 150,
+    "pc_type": "fieldsplit",
+    "pc_fieldsplit_type": "schur",
+    "pc_fieldsplit_schur_fact_type": "upper",
+    "pc_fieldsplit_schur_precondition": "a11",
+    "fieldsplit_u_ksp_type": "preonly",
+    "fieldsplit_u_pc_type": "hypre",
+    "fieldsplit_u_pc_hypre_type": "boomeramg",
+    "fieldsplit_u_pc_hypre_boomeramg_strong_threshold": 0.5,
+    "fieldsplit_u_pc_hypre_boomeramg_coarsen_type": "HMIS",
+    "fieldsplit_u_pc_hypre_boomeramg_interp_type": "ext+i",
+    "fieldsplit_u_pc_hypre_boomeramg_nodal_coarsen": 4,
+    "fieldsplit_u_pc_hypre_boomeramg_vec_interp_variant": 2,
+    "fieldsplit_u_pc_hypre_boomeramg_agg_nl": 1,
+    "fieldsplit_u_pc_hypre_boomeramg_relax_type_all": "Chebyshev",
+    "fieldsplit_p_ksp_type": "preonly",
+    "fieldsplit_p_pc_type": "jacobi",
+}
+
+
+def _ksp_iterative(comm, A, P, params):
+    """Krylov solver of the nest system ``A`` with the block preconditioner matrix ``P``.
+
+    ``P = [[A_uu, 0], [0, -Mp/μ]]``. Options under :data:`ITERATIVE_PREFIX` override
+    :data:`ITERATIVE_DEFAULTS`; ``params.rtol`` and ``params.max_it`` set the tolerances.
+    """
     from petsc4py import PETSc
 
     ksp = PETSc.KSP().create(comm)
     ksp.setOperators(A, P)
-    ksp.setType("minres")
-    ksp.setTolerances(rtol=params.rtol, atol=1e-50, max_it=params.max_it)
+    ksp.setOptionsPrefix(ITERATIVE_PREFIX)
     pc = ksp.getPC()
     pc.setType("fieldsplit")
-    pc.setFieldSplitType(PETSc.PC.CompositeType.ADDITIVE)
     isets = P.getNestISs()
     pc.setFieldSplitIS(("u", isets[0][0]), ("p", isets[0][1]))
-    ksp_u, ksp_p = pc.getFieldSplitSubKSP()
-    ksp_u.setType("preonly")
-    ksp_u.getPC().setType("hypre")
-    ksp_p.setType("preonly")
-    ksp_p.getPC().setType("jacobi")
     opts = PETSc.Options()
-    # BoomerAMG settings for 3-D vector problems: stronger threshold, HMIS coarsening
-    pre = ksp_u.getOptionsPrefix() or ""
-    opts[f"{pre}pc_hypre_type"] = "boomeramg"
-    opts[f"{pre}pc_hypre_boomeramg_strong_threshold"] = 0.5
-    opts[f"{pre}pc_hypre_boomeramg_coarsen_type"] = "HMIS"
-    opts[f"{pre}pc_hypre_boomeramg_interp_type"] = "ext+i"
-    opts[f"{pre}pc_hypre_boomeramg_nodal_coarsen"] = 4
-    opts[f"{pre}pc_hypre_boomeramg_vec_interp_variant"] = 2
-    ksp_u.setFromOptions()
-    ksp_u.getPC().setFromOptions()
+    added = []
+    for key, val in ITERATIVE_DEFAULTS.items():
+        if not opts.hasName(ITERATIVE_PREFIX + key):
+            opts[ITERATIVE_PREFIX + key] = val
+            added.append(ITERATIVE_PREFIX + key)
+    try:
+        ksp.setFromOptions()
+        ksp.setTolerances(rtol=params.rtol, atol=1e-50, max_it=params.max_it)
+        pc.setUp()  # sets up the sub-solvers while the defaults are in the database
+    finally:
+        for key in added:
+            opts.delValue(key)
     return ksp
+
+
+def _describe(ksp):
+    """Short description of the iterative solver, e.g. ``gmres+fieldsplit(schur-upper)``."""
+    pc = ksp.getPC()
+    desc = f"{ksp.getType()}+{pc.getType()}"
+    if pc.getType() == "fieldsplit":
+        from petsc4py import PETSc
+
+        opts = PETSc.Options(ksp.getOptionsPrefix())
+        kind = opts.getString("pc_fieldsplit_type", ITERATIVE_DEFAULTS["pc_fieldsplit_type"])
+        if kind == "schur":
+            fact = opts.getString(
+                "pc_fieldsplit_schur_fact_type", ITERATIVE_DEFAULTS["pc_fieldsplit_schur_fact_type"]
+            )
+            kind = f"schur-{fact}"
+        sub = "|".join(k.getPC().getType() for k in pc.getFieldSplitSubKSP())
+        desc += f"({kind}: {sub}, Mp/mu)"
+    return desc
 
 
 def _solve_linear(a_form, L_form, a_ufl, bcs, V, Q, mu, dx, kind, params, mpcs):
@@ -388,7 +442,11 @@ def _solve_linear(a_form, L_form, a_ufl, bcs, V, Q, mu, dx, kind, params, mpcs):
     comm = V.mesh.comm
     t0 = time.perf_counter()
     p, q = ufl.TrialFunction(Q), ufl.TestFunction(Q)
-    a_p = fem.form([[a_ufl[0][0], None], [None, (1.0 / mu) * p * q * dx]])
+    # preconditioner matrix of the iterative solver: viscous block and -Mp/μ, the negative
+    # definite approximation of the Schur complement -B A⁻¹ Bᵀ (see ITERATIVE_DEFAULTS)
+    a_p = None
+    if kind != "direct" or mpcs is not None:
+        a_p = fem.form([[a_ufl[0][0], None], [None, (-1.0 / mu) * p * q * dx]])
     bcs_L = fem.bcs_by_block(fem.extract_function_spaces(L_form), bcs)
     P = None
     if mpcs is None:
@@ -454,9 +512,9 @@ def _solve_linear(a_form, L_form, a_ufl, bcs, V, Q, mu, dx, kind, params, mpcs):
         ksp.solve(b, x)
         its, desc = 1, "preonly+ldlt(mumps)"
     else:
-        ksp = _ksp_minres(comm, A, P, params)
+        ksp = _ksp_iterative(comm, A, P, params)
         ksp.solve(b, x)
-        its, desc = ksp.getIterationNumber(), "minres+fieldsplit(boomeramg|jacobi(Mp/mu))"
+        its, desc = ksp.getIterationNumber(), _describe(ksp)
     reason = ksp.getConvergedReason()
     res = b.duplicate()
     A.mult(x, res)
