@@ -31,13 +31,16 @@ class StokesParams:
         Outlet pressure [Pa] (cell mode; the inlet is at ``p_out + dp``). Forces do not
         depend on it.
     solver : {"auto", "iterative", "direct"}
-        ``iterative``: MINRES with a block-diagonal preconditioner (algebraic multigrid on the
-        viscous block, pressure mass matrix); ``direct``: MUMPS symmetric-indefinite LDL^T
-        (half the work of LU on this symmetric saddle-point system); ``auto``: direct up to
-        ``direct_max_dofs`` unknowns. Measured on one core (``benchmarks/bench_stokes.py``):
-        at 120k unknowns MUMPS LDL^T takes 8 s, MINRES+AMG 37 s (218 iterations).
+        ``iterative``: right-preconditioned GMRES with a block upper-triangular preconditioner
+        (algebraic multigrid on the viscous block, the pressure mass matrix for the Schur
+        complement; PETSc options prefix ``dragnet_iterative_``); ``direct``: MUMPS
+        symmetric-indefinite LDL^T (half the work of LU on this symmetric saddle-point system);
+        ``auto``: direct up to ``direct_max_dofs`` unknowns. Measured on one core
+        (``benchmarks/bench_iterative.py``, 114k-265k unknowns): the iterative solver takes
+        about twice MUMPS's CPU time (135-210 iterations) and half its memory.
     rtol : float
-        Relative residual tolerance of the iterative solver.
+        Relative residual tolerance of the iterative solver (the default gives the small
+        sphere's drag to ~1e-9 relative of the direct solver's).
     max_it : int
         Iteration cap of the iterative solver.
     direct_max_dofs : int
@@ -49,7 +52,7 @@ class StokesParams:
     dp: float = 1.0
     p_out: float = 0.0
     solver: str = "auto"
-    rtol: float = 1.0e-10
+    rtol: float = 2.0e-11
     max_it: int = 2000
     direct_max_dofs: int = 400_000
 
