@@ -39,6 +39,7 @@ SOLVERS = {
         "iterative",
         {
             _P + "ksp_type": "minres",
+            _P + "ksp_pc_side": "left",
             _P + "pc_fieldsplit_schur_fact_type": "diag",
             _H + "agg_nl": 0,
             _H + "relax_type_all": "symmetric-SOR/Jacobi",
