@@ -355,8 +355,9 @@ ITERATIVE_PREFIX = "dragnet_iterative_"
 #: iterations: narrow gaps near contacts); the triangular form recovers part of that. The
 #: viscous block gets one BoomerAMG V-cycle: nodal coarsening, one level of aggressive
 #: coarsening (cheaper cycles, same iterations) and Chebyshev smoothing (cheaper than hybrid
-#: Gauss-Seidel per iteration). The old preconditioner is
-#: ``-dragnet_iterative_ksp_type minres -dragnet_iterative_pc_fieldsplit_schur_fact_type diag``.
+#: Gauss-Seidel per iteration). The old MINRES + block-diagonal solver is the options
+#: ``ksp_type minres``, ``ksp_pc_side left`` and ``pc_fieldsplit_schur_fact_type diag`` under
+#: the prefix (the Schur "diag" scale -1 turns -Mp/μ into the SPD Mp/μ MINRES needs).
 ITERATIVE_DEFAULTS = {
     "ksp_type": "gmres",
     "ksp_pc_side": "right",
