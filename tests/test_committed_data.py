@@ -29,13 +29,21 @@ def test_committed_dataset_rows(name):
     for r in rows:
         assert r["status"] == "ok", (r["case_id"], r["error"])
         assert r["resolution"] == "production" and r["mode"] == "cell"
-        # the variational forces balance dP L^2 to solver tolerance (MUMPS ~1e-7; the first
-        # 83 BCC cases were solved by MINRES at rtol 1e-10 in the preconditioned norm: up to
-        # 4e-5); the surface integral to the mesh's discretisation error (0.7-1.3 %, README)
-        tol = 1e-6 if "mumps" in r["solver"] else 1e-4
-        assert r["balance_error_variational"] < tol, r["case_id"]
+        # the variational forces balance dP L^2 to solver tolerance plus the mismatch of the
+        # meshed inlet and outlet sections (StokesResult.balance_error_faces, up to ~4e-5
+        # where an edge on a cut circle was straightened; MUMPS solves exactly: residual
+        # ~1e-15); the first 83 BCC cases were solved by MINRES at rtol 1e-10 in the
+        # preconditioned norm. The surface integral carries the mesh's discretisation error
+        # (0.7-1.3 %, README).
+        assert r["balance_error_variational"] < 1e-4, r["case_id"]
+        if "mumps" in r["solver"]:
+            assert r["residual"] < 1e-12, r["case_id"]
         assert r["balance_error"] < 0.02, r["case_id"]
-        assert 0 < r["fem_drag"] < 1 and math.isfinite(r["fem_fy"])
+        # a few placements in the near-stagnant corners by the contacts (Moffatt eddies) feel
+        # a tiny backward drag; both force estimates agree on it
+        assert -1e-5 < r["fem_drag"] < 1 and math.isfinite(r["fem_fy"]), r["case_id"]
+        if r["fem_drag"] <= 0:
+            assert r["fem_drag_surface"] < 0, r["case_id"]
         assert r["fem_drag"] == pytest.approx(r["fem_fy"] / (r["dp"] * r["L"] ** 2), rel=1e-12)
         assert r["residual"] < 1e-8 and r["n_dofs"] > 0
 

@@ -54,6 +54,8 @@ def test_variational_forces_balance_to_solver_tolerance(coarse_results, packing)
     _, res = coarse_results[packing]
     assert res.balance_error_variational < 1e-7  # exact up to solver and quadrature
     assert res.solver.residual < 1e-10
+    # what is left is the mismatch of the meshed inlet and outlet sections, to round-off
+    assert res.balance_error_variational == pytest.approx(res.balance_error_faces, abs=1e-12)
     # the surface integral is a diagnostic: a few % on this coarse mesh
     assert res.balance_error < 0.05
 

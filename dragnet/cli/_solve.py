@@ -79,6 +79,7 @@ def result_record(res, cell) -> dict:
         porosity=res.porosity,
         balance_error=res.balance_error,
         balance_error_variational=res.balance_error_variational,
+        balance_error_faces=res.balance_error_faces,
         n_cells=res.mesh.n_cells,
         n_dofs=res.n_dofs,
         iterations=res.solver.iterations,

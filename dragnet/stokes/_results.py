@@ -160,7 +160,14 @@ class StokesResult:
     balance_error : float
         |Σ F_y(surface integral) − ΔP L²| / (ΔP L²).
     balance_error_variational : float
-        The same for the variational forces (zero to solver tolerance by construction).
+        The same for the variational forces: zero to solver tolerance, plus
+        ``balance_error_faces``.
+    balance_error_faces : float
+        The part of ``balance_error_variational`` set by the geometry (cell mode): the
+        variational forces add up to ΔP times the meshed inlet's fluid area, and each cut
+        section gets ΔP/2 × its own face's meshed section area, so when the inlet and outlet
+        meshes approximate the cut circles differently (e.g. an edge straightened at a rim)
+        the sum misses ΔP·L² by ``|A_in − A_out| / (2 L²)`` (measured up to ~4e-5).
     porosity : float
         Porosity of the meshed geometry incl. the small sphere.
     n_dofs : int
@@ -201,6 +208,7 @@ class StokesResult:
     versions: dict = field(repr=False)
     n_ranks: int = 1
     L: float = 0.01
+    balance_error_faces: float = 0.0
     fields: tuple | None = field(default=None, repr=False, compare=False)
 
     def force(self, name: str) -> SphereForce:

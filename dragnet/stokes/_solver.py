@@ -201,6 +201,7 @@ def solve_mesh(
 
     # cut-sphere correction (cell mode) or mean-gradient force (periodic mode), per sphere
     corr = {nm: 0.0 for nm in names}
+    bal_faces = 0.0
     if periodic:
         vols = dict(cell.large_volumes)
         if cell.small is not None:
@@ -216,12 +217,17 @@ def solve_mesh(
         # fused to. Each piece gets ΔP/2 × its section area along +y (mean-pressure
         # convention: datum-free, the two sides of one section add up to ΔP·A, and all forces
         # add up to ΔP·L²).
+        # With the outlet at the datum the variational forces add up to ΔP·A_in exactly, so
+        # the sum is ΔP·L² up to the difference of the two faces' meshed sections (inlet and
+        # outlet approximate the cut circles separately): ``bal_faces`` below.
+        bal_faces = surf(1.0, tags.faces["inlet"]) / L**2 - 1.0
         for face in ("inlet", "outlet"):
             cut = cell.cut_areas(face)
             if not cut:
                 continue
             fluid_area = surf(1.0, tags.faces[face])
             scale = (L**2 - fluid_area) / sum(cut.values())  # the mesh's own cut area
+            bal_faces += 0.5 * (L**2 - fluid_area) / L**2
             for nm, area in cut.items():
                 corr[nm] += 0.5 * dp * area * scale
     fractions = {s.name: s.fraction for s in cell.large}
@@ -257,6 +263,7 @@ def solve_mesh(
         permeability=float(mu_v * U * L / dp) if dp else float("nan"),
         balance_error=float(bal_s),
         balance_error_variational=float(bal_v),
+        balance_error_faces=float(abs(bal_faces)),
         porosity=float(fluid_vol / L**3),
         n_dofs=int(n_dofs),
         mesh=cm.stats,
