@@ -120,7 +120,8 @@ _COLUMNS = (
         "balance_error_variational",
         "float",
         "-",
-        "the same for the variational forces (zero to solver tolerance)",
+        "the same for the variational forces: solver tolerance plus the mismatch of the "
+        "meshed inlet and outlet sections (up to ~4e-5, see StokesResult.balance_error_faces)",
     ),
     Column("flux", "float", "m³/s", "volumetric flux through the outlet"),
     Column("permeability", "float", "m²", "k = μ U L / ΔP with U = flux / L²"),
