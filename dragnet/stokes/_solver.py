@@ -220,12 +220,13 @@ def solve_mesh(
         # With the outlet at the datum the variational forces add up to ΔP·A_in exactly, so
         # the sum is ΔP·L² up to the difference of the two faces' meshed sections (inlet and
         # outlet approximate the cut circles separately): ``bal_faces`` below.
-        bal_faces = surf(1.0, tags.faces["inlet"]) / L**2 - 1.0
+        fluid_areas = {f: surf(1.0, tags.faces[f]) for f in ("inlet", "outlet")}
+        bal_faces = fluid_areas["inlet"] / L**2 - 1.0
         for face in ("inlet", "outlet"):
             cut = cell.cut_areas(face)
             if not cut:
                 continue
-            fluid_area = surf(1.0, tags.faces[face])
+            fluid_area = fluid_areas[face]
             scale = (L**2 - fluid_area) / sum(cut.values())  # the mesh's own cut area
             bal_faces += 0.5 * (L**2 - fluid_area) / L**2
             for nm, area in cut.items():

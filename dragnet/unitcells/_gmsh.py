@@ -418,7 +418,7 @@ def generate_mesh(model, cell: UnitCell, mp: MeshParams | None = None) -> MeshSt
     if mp.order == 2:
         model.mesh.setOrder(2)
         bad = _inverted(model)
-        n_fixed = sum(len(b) for b in bad.values())
+        n_fixed = _n_inverted(bad)
         if n_fixed:
             # Curving straight tetrahedra onto the spheres inverts a few thin ones near the
             # neck rims; an inverted cell breaks the discrete divergence theorem (a uniform
@@ -429,9 +429,9 @@ def generate_mesh(model, cell: UnitCell, mp: MeshParams | None = None) -> MeshSt
             for _ in range(3):  # a straightened edge may rarely invert a neighbour
                 _straighten_inverted(model, bad)
                 bad = _inverted(model)
-                if not any(len(b) for b in bad.values()):
+                if not _n_inverted(bad):
                     break
-            n_bad = sum(len(b) for b in bad.values())
+            n_bad = _n_inverted(bad)
             if n_bad:
                 raise RuntimeError(f"{n_bad} curved cells remain inverted after optimisation")
     else:
@@ -457,9 +457,9 @@ def _inverted(model) -> dict[int, np.ndarray]:
     return out
 
 
-def _count_inverted(model) -> int:
-    """Number of order-2 tetrahedra whose Jacobian determinant is ≤ 0 at a Gauss point."""
-    return sum(len(b) for b in _inverted(model).values())
+def _n_inverted(bad: dict[int, np.ndarray]) -> int:
+    """Number of inverted elements in an :func:`_inverted` result."""
+    return sum(len(b) for b in bad.values())
 
 
 _TET10_EDGES = ((0, 1), (1, 2), (2, 0), (3, 0), (3, 2), (3, 1))  # gmsh order of nodes 4..9
