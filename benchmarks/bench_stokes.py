@@ -66,7 +66,7 @@ def main(argv=None):
             f"{packing:4s} d={d:.1e} {r['n_cells']:7d} cells {r['n_dofs']:8d} dofs "
             f"{r['iterations']:4d} it  mesh {r['mesh_s']:5.1f}  asm {r['assemble_s']:4.1f}  "
             f"solve {r['solve_s']:5.1f}  forces {r['forces_s']:4.1f}  total {r['total_s']:5.1f} s"
-            f"  peak {r['peak_mb']:6.0f} MB  balance {r['balance_error']:.2e}",
+            f"  peak {r['peak_mb']:6.0f} MB  balance {r['balance_error']:.2e}  {r['solver']}",
             flush=True,
         )
     if rows:

@@ -121,6 +121,37 @@ def test_iterative_solver_raises_when_it_does_not_converge(coarse_results):
         solve_mesh(cm, StokesParams(solver="iterative", max_it=5))
 
 
+def test_out_of_core_direct_solve_gives_the_in_core_forces(coarse_results, tmp_path, monkeypatch):
+    import os
+    import subprocess
+    import sys
+
+    cm, ref = coarse_results["BCC"]
+    monkeypatch.setenv("MUMPS_OOC_TMPDIR", str(tmp_path))
+    monkeypatch.delenv("MUMPS_OOC_PREFIX", raising=False)
+    dead = subprocess.run(
+        [sys.executable, "-c", "import os; print(os.getpid())"],
+        capture_output=True,
+        text=True,
+        check=True,
+    ).stdout.strip()
+    stale = tmp_path / f"dragnet-mumps-{dead}-_mumps_0_abc"  # left by a killed process
+    mine = tmp_path / f"dragnet-mumps-{os.getpid()}-_mumps_0_xyz"
+    stale.write_bytes(b"x")
+    mine.write_bytes(b"x")
+    assert ref.solver.ksp == "preonly+ldlt(mumps)"  # below the default threshold
+    res = solve_mesh(cm, StokesParams(solver="direct", out_of_core_dofs=0))
+    assert res.solver.ksp == "preonly+ldlt(mumps,ooc)"
+    assert os.environ["MUMPS_OOC_PREFIX"] == f"dragnet-mumps-{os.getpid()}-"
+    for fo, fi in zip(res.forces, ref.forces, strict=True):
+        np.testing.assert_allclose(fo.F, fi.F, rtol=1e-10, atol=1e-12 * abs(fi.F[1]))
+    assert not stale.exists() and mine.exists()
+    # MUMPS removed its own factor files
+    assert sorted(f.name for f in tmp_path.iterdir()) == [mine.name]
+    with pytest.raises(ValueError, match="out_of_core_dofs=-1"):
+        StokesParams(out_of_core_dofs=-1)
+
+
 def test_richardson_recovers_known_order():
     f = [1 + 0.3 * h**2 for h in (1.0, 1 / 1.3, 1 / 1.69)]
     p, finf, assumed = richardson(*f, 1.3)

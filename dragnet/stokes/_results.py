@@ -45,6 +45,12 @@ class StokesParams:
         Iteration cap of the iterative solver.
     direct_max_dofs : int
         Threshold of ``auto``.
+    out_of_core_dofs : int
+        Above this many unknowns MUMPS keeps its factors on disk (out-of-core, ICNTL(22) = 1)
+        in ``MUMPS_OOC_TMPDIR`` (default: :func:`tempfile.gettempdir`). The factors dominate
+        the memory of a direct solve: on the 265k-unknown SC case the peak falls from 2.4 to
+        1.4 GB for ~3 % more solve time, with the same solution to round-off
+        (``benchmarks/bench_stokes.py``). 0: always; a huge number: never.
     """
 
     mode: str = "cell"
@@ -55,6 +61,7 @@ class StokesParams:
     rtol: float = 2.0e-11
     max_it: int = 2000
     direct_max_dofs: int = 400_000
+    out_of_core_dofs: int = 150_000
 
     def __post_init__(self):
         if self.mode not in MODES:
@@ -72,6 +79,9 @@ class StokesParams:
                 raise ValueError(f"{name}={getattr(self, name)!r} must be finite")
         if self.max_it < 1:
             raise ValueError(f"max_it={self.max_it!r} must be >= 1")
+        for name in ("direct_max_dofs", "out_of_core_dofs"):
+            if getattr(self, name) < 0:
+                raise ValueError(f"{name}={getattr(self, name)!r} must be >= 0")
 
 
 @dataclass(frozen=True)

@@ -439,6 +439,33 @@ def _describe(ksp):
     return desc
 
 
+#: File-name prefix of MUMPS's out-of-core factor files (followed by the process id).
+_OOC_PREFIX = "dragnet-mumps-"
+
+
+def _mumps_out_of_core_env() -> None:
+    """Point MUMPS's out-of-core files at the temporary directory, named by process.
+
+    MUMPS deletes its files when the factorisation is destroyed; a process killed meanwhile
+    leaves them behind, so files of processes of this host that no longer run are removed.
+    ``MUMPS_OOC_TMPDIR`` and ``MUMPS_OOC_PREFIX`` set by the user are respected.
+    """
+    import os
+    import tempfile
+    from pathlib import Path
+
+    tmp = os.environ.setdefault("MUMPS_OOC_TMPDIR", tempfile.gettempdir())
+    os.environ.setdefault("MUMPS_OOC_PREFIX", f"{_OOC_PREFIX}{os.getpid()}-")
+    for f in Path(tmp).glob(f"{_OOC_PREFIX}*"):
+        pid = f.name[len(_OOC_PREFIX) :].split("-", 1)[0]
+        if pid.isdigit() and Path("/proc/self").exists() and not Path(f"/proc/{pid}").exists():
+            try:
+                f.unlink()
+                log.info("removed stale MUMPS out-of-core file %s", f)
+            except OSError:  # another process's, or already gone
+                pass
+
+
 def _solve_linear(a_form, L_form, a_ufl, bcs, V, Q, mu, dx, kind, params, mpcs):
     """Assemble and solve; returns (u_h, p_h, SolverInfo, t_assemble, t_solve)."""
     import ufl
@@ -516,10 +543,15 @@ def _solve_linear(a_form, L_form, a_ufl, bcs, V, Q, mu, dx, kind, params, mpcs):
         A.setOption(PETSc.Mat.Option.SYMMETRIC, True)
         pc.setType("cholesky")
         pc.setFactorSolverType("mumps")
+        ooc = A.getSize()[0] > params.out_of_core_dofs
+        if ooc:  # factors on disk: they are most of a direct solve's memory
+            _mumps_out_of_core_env()
+            pc.setFactorSetUpSolverType()
+            pc.getFactorMatrix().setMumpsIcntl(22, 1)
         ksp.setOptionsPrefix("dragnet_direct_")
         ksp.setFromOptions()
         ksp.solve(b, x)
-        its, desc = 1, "preonly+ldlt(mumps)"
+        its, desc = 1, "preonly+ldlt(mumps,ooc)" if ooc else "preonly+ldlt(mumps)"
     else:
         ksp = _ksp_iterative(comm, A, P, params)
         ksp.solve(b, x)
