@@ -76,3 +76,23 @@ _NHO = len(_rows("random_holdout.csv")) if (DATA / "random_holdout.csv").is_file
 )
 def test_datasets_are_complete():
     assert _N51 == len(GRID) and _NHO >= 300
+
+
+@pytest.mark.fem
+def test_production_mesh_reproduces_a_committed_record():
+    # the dataset is only consistent if every case is meshed alike: a change of the production
+    # mesh (settings or size field) must come with a recompute, not slip in unnoticed
+    import json
+
+    from dragnet.unitcells import UnitCell, mesh_cell
+
+    case_id = "BCC-d0.0001000-x0.0010000-y0.0010000-z0.0050000"
+    path = DATA / "sweeps" / "table51" / "records" / f"{case_id}.json"
+    if not path.is_file():
+        pytest.skip(f"{path} is not committed")
+    rec = json.loads(path.read_text())
+    case = GRID[case_id]
+    cm = mesh_cell(UnitCell(case.params(clearance=rec["clearance"])), "production")
+    assert cm.stats.n_cells == rec["n_cells"]
+    # (gmsh's volume against dolfinx's quadrature: equal to ~1e-11, a moved node changes it ~1e-6)
+    assert cm.stats.fluid_volume / rec["L"] ** 3 == pytest.approx(rec["porosity_mesh"], rel=1e-9)

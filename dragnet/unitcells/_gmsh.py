@@ -327,7 +327,10 @@ def set_size_field(model, cell: UnitCell, mp: MeshParams) -> int:
     Size = min over: ``h_large + growth·dist`` to every large sphere, ``h_small + growth·dist``
     to the small sphere, ``max(h_min, (dist_A + dist_B) / gap_n)`` for every pair of nearby
     surfaces A, B (spheres and their mirror/periodic images: the local gap width), and
-    ``h_bulk``. All distances are analytic (MathEval), so the field is exact and cheap.
+    ``h_bulk``. All distances are analytic, so the field is exact and cheap. The terms form
+    one MathEval field, a balanced tree of ``Min``: the same values as a ``Min`` field over
+    one MathEval field per term (the same meshes, node for node), ~20 % less meshing time
+    (gmsh's per-field overhead dominated the ~50 evaluations per size query).
     """
     L, s = cell.L, mp.scale
     h_bulk, h_large = mp.h_bulk * L * s, mp.h_large * L * s
@@ -335,12 +338,8 @@ def set_size_field(model, cell: UnitCell, mp: MeshParams) -> int:
     h_min = min(mp.h_min * L * s, h_small)
     g = mp.growth
     fl = model.mesh.field
-    ids = []
-
-    def add(expr: str):
-        f = fl.add("MathEval")
-        fl.setString(f, "F", expr)
-        ids.append(f)
+    terms = []
+    add = terms.append
 
     add(_num(h_bulk))
     R = cell.large[0].radius
@@ -376,11 +375,18 @@ def set_size_field(model, cell: UnitCell, mp: MeshParams) -> int:
                 pairs.append((ca, ra, cb, rb, mp.gap_n_small))
     for ca, ra, cb, rb, n in pairs:
         add(f"Max({_num(h_min)},({_dist_expr(ca, ra)}+{_dist_expr(cb, rb)})*{_num(s / n)})")
-    fmin = fl.add("Min")
-    fl.setNumbers(fmin, "FieldsList", ids)
-    fl.setAsBackgroundMesh(fmin)
-    log.debug("size field: %d MathEval fields, %d gap pairs", len(ids), len(pairs))
-    return fmin
+
+    def tree(es):
+        if len(es) == 1:
+            return es[0]
+        m = len(es) // 2
+        return f"Min({tree(es[:m])},{tree(es[m:])})"
+
+    f = fl.add("MathEval")
+    fl.setString(f, "F", tree(terms))
+    fl.setAsBackgroundMesh(f)
+    log.debug("size field: %d terms, %d gap pairs", len(terms), len(pairs))
+    return f
 
 
 def _pair_near_cell(ca, cb, L) -> bool:
