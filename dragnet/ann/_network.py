@@ -48,10 +48,25 @@ def forward(layers: Sequence[Layer], activations: Sequence[str], x: np.ndarray) 
 
     Returns an array of shape ``(N, n_out)``.
     """
-    a = np.asarray(x, dtype=np.float64)
+    # one sample per column: W @ A multiplies a small matrix into a long contiguous one, which
+    # BLAS does several times faster than the (N, n_in) @ (n_in, n_out) product with its short
+    # rows (46656 samples of the 7-20-20-1 network: ~5 ms instead of ~20 ms), and the
+    # activations work in place
+    a = np.asarray(x, dtype=np.float64).T
     for (w, b), name in zip(layers, activations, strict=True):
-        a = ACTIVATIONS[name](a @ w.T + b)
-    return a
+        z = w @ a
+        z += b[:, None]
+        if name == "tanh":
+            a = np.tanh(z, out=z)
+        elif name == "logistic":  # 0.5 (1 + tanh(z / 2)), as _logistic
+            z *= 0.5
+            np.tanh(z, out=z)
+            z += 1.0
+            z *= 0.5
+            a = z
+        else:
+            a = ACTIVATIONS[name](z)
+    return a.T
 
 
 def n_parameters(sizes: Sequence[int]) -> int:
