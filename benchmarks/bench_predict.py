@@ -5,11 +5,13 @@ Assembly: coarse spheres (D = 5 mm) on a jittered simple-cubic lattice of spacin
 placed clear of the coarse ones; N counts both. Flow along +y, |∇p| = 100 Pa/m, default box
 rule ("SC": side 2 D), threshold 0.5, policy "clip" (so that the network runs on every small
 particle). The network is the default model if one is shipped, otherwise a random 7-20-20-1
-DragModel with the same cost. Each size is timed ``--repeat`` times; the run with the least CPU
-time is reported. The last line repeats the largest size with ``targets`` = the small particles
-(a fixed skeleton: no boxes for the large ones).
+DragModel with the same cost. Each size is timed ``--repeat`` times for each thread count of
+the C kernel (``--threads``, default 1 and the default count); the run with the least wall time
+is reported, so run it on an otherwise idle machine. The last line of each count repeats the
+largest size with ``targets`` = the small particles (a fixed skeleton: no large-particle boxes).
 
-    .venv/bin/python benchmarks/bench_predict.py [--sizes 1000 10000 100000] [--out FILE]
+    OMP_NUM_THREADS=1 .venv/bin/python benchmarks/bench_predict.py [--sizes 1000 10000 100000]
+        [--threads 1 2] [--out FILE]
 """
 
 from __future__ import annotations
@@ -95,8 +97,10 @@ def kernel_name() -> str:
         return f"unavailable ({e})"
 
 
-def run(sizes, repeat: int, fines_per_pore: int, model, targets: str = "all") -> list[dict]:
-    """Best-of-``repeat`` wall and CPU seconds of one ``predict_drag`` call per size."""
+def run(
+    sizes, repeat: int, fines_per_pore: int, model, targets: str = "all", threads: int = 1
+) -> list[dict]:
+    """Best-of-``repeat`` (by wall time) wall and CPU seconds of one ``predict_drag`` call."""
     from dragnet.dem_hook import predict_drag
 
     rows = []
@@ -114,9 +118,10 @@ def run(sizes, repeat: int, fines_per_pore: int, model, targets: str = "all") ->
                 out_of_range="clip",
                 targets=tg,
                 return_info=True,
+                threads=threads,
             )
             wall, cpu = time.perf_counter() - t, time.process_time() - c
-            if best is None or cpu < best[1]:
+            if best is None or wall < best[0]:
                 best = (wall, cpu, info)
         wall, cpu, info = best
         tm = info.timings
@@ -132,6 +137,7 @@ def run(sizes, repeat: int, fines_per_pore: int, model, targets: str = "all") ->
                 share_network=tm["network"] / tm["total"],
                 share_large=tm["large"] / tm["total"],
                 targets=targets,
+                threads=threads,
             )
         )
     return rows
@@ -142,6 +148,13 @@ def main(argv=None) -> int:
     ap.add_argument("--sizes", type=int, nargs="+", default=[1000, 10000, 100000])
     ap.add_argument("--repeat", type=int, default=3)
     ap.add_argument("--fines-per-pore", type=int, default=1)
+    ap.add_argument(
+        "--threads",
+        type=int,
+        nargs="+",
+        default=None,
+        help="thread counts of the C kernel to time (default: 1 and the default count)",
+    )
     ap.add_argument("--out", type=Path, default=None, help="also write the report to this file")
     ap.add_argument(
         "--yade-hook",
@@ -156,24 +169,34 @@ def main(argv=None) -> int:
     from dragnet.dem_hook import predict_drag
 
     predict_drag(x, r, (0.0, -100.0, 0.0), model=model)
-    rows = run(args.sizes, args.repeat, args.fines_per_pore, model)
-    rows += run(args.sizes[-1:], args.repeat, args.fines_per_pore, model, targets="small")
+    from dragnet.dem_hook._ckernel import threads as default_threads
+
+    counts = args.threads or sorted({1, default_threads()})
+    rows = []
+    for t in counts:
+        rows += run(args.sizes, args.repeat, args.fines_per_pore, model, threads=t)
+        rows += run(
+            args.sizes[-1:], args.repeat, args.fines_per_pore, model, targets="small", threads=t
+        )
     lines = [
         "$ " + " ".join([os.path.relpath(sys.executable), *sys.argv]),
         f"# {platform.node()} {platform.machine()}, {os.cpu_count()} cores, load average "
         f"{os.getloadavg()[0]:.1f}; python {platform.python_version()}, numpy {np.__version__}; "
         f"float64 multiply {machine_speed():.2f} ns/element",
-        f"# model: {what}; fines per pore: {args.fines_per_pore}; best of {args.repeat} (by CPU); "
-        f"box sums: {kernel_name()}",
-        "# rate = N / CPU seconds (wall/CPU > 1: the cores are shared); the split is the share",
-        "# of wall time in small-particle boxes (features), the network, large-particle boxes",
-        f"{'N':>8} {'small':>7} {'large':>7} {'targets':>7} {'wall s':>8} {'CPU s':>8} "
-        f"{'particles/s':>12} {'features':>8} {'network':>8} {'large':>8}",
+        f"# model: {what}; fines per pore: {args.fines_per_pore}; best of {args.repeat} (by wall "
+        f"time); box sums: {kernel_name()}",
+        "# particles/s = N / wall seconds (meaningful on an otherwise idle machine), per CPU s =",
+        "# N / CPU seconds of all threads; the split is the share of wall time in small-particle",
+        "# boxes (features), the network, large-particle boxes",
+        f"{'threads':>7} {'N':>8} {'small':>7} {'large':>7} {'targets':>7} {'wall s':>8} "
+        f"{'CPU s':>8} {'particles/s':>12} {'per CPU s':>10} {'features':>8} {'network':>8} "
+        f"{'large':>8}",
     ]
     for w in rows:
         lines.append(
-            f"{w['n']:>8} {w['small']:>7} {w['large']:>7} {w['targets']:>7} {w['wall']:>8.3f} "
-            f"{w['cpu']:>8.3f} {w['n'] / w['cpu']:>12.3g} {w['share_features']:>8.1%} "
+            f"{w['threads']:>7} {w['n']:>8} {w['small']:>7} {w['large']:>7} {w['targets']:>7} "
+            f"{w['wall']:>8.3f} {w['cpu']:>8.3f} {w['n'] / w['wall']:>12.3g} "
+            f"{w['n'] / w['cpu']:>10.3g} {w['share_features']:>8.1%} "
             f"{w['share_network']:>8.1%} {w['share_large']:>8.1%}"
         )
     text = "\n".join(lines)

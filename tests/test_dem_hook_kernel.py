@@ -379,3 +379,50 @@ def test_zero_gradient_particles_keep_the_single_frame(monkeypatch):
     f = predict_drag(x, r, g0, model=model, out_of_range="clip")
     assert np.all(f[out] == 0.0)
     np.testing.assert_allclose(f[~out], ref[~out], rtol=1e-12, atol=0)
+
+
+@needs_cc
+@pytest.mark.parametrize("equal", [False, True])
+def test_threads_agree_with_one_thread_and_numpy(monkeypatch, equal):
+    # enough boxes for several threads; equal radii and box sides exercise the pair symmetry
+    # (a cut pair computed once for both boxes), whose boxes often fall in different threads
+    rng = np.random.default_rng(7)
+    n = 6000
+    x = rng.uniform(0.0, 1.0, (n, 3))
+    r = np.full(n, 0.02) if equal else rng.uniform(0.005, 0.03, n)
+    r[:300] = 0.06
+    large = np.zeros(n, dtype=bool)
+    large[:300] = True
+    idx = np.arange(300, n)
+    side = np.full(len(idx), 0.15)
+    monkeypatch.setenv("DRAGNET_KERNEL", "c")
+    lib = _ckernel.load()
+    one = _ckernel.box_sums(lib, x, r, large, idx, 0.5 * side, 1)
+    for t in (2, 3, 8):
+        many = _ckernel.box_sums(lib, x, r, large, idx, 0.5 * side, t)
+        np.testing.assert_allclose(many, one, rtol=1e-13, atol=1e-13 * float(one.max()))
+        again = _ckernel.box_sums(lib, x, r, large, idx, 0.5 * side, t)
+        np.testing.assert_array_equal(again, many)  # independent of scheduling
+    assert_agree(one, sums(monkeypatch, "numpy", x, r, large, idx, side), r)
+    li = np.flatnonzero(large)
+    near = [_ckernel.nearest_large(lib, x, r, li, idx, 1e-12, t) for t in (1, 2, 5)]
+    assert all(np.array_equal(near[0], b) for b in near[1:])
+
+
+def test_thread_count_validation(monkeypatch):
+    monkeypatch.delenv("DRAGNET_THREADS", raising=False)
+    assert 1 <= _ckernel.threads() <= 8
+    assert _ckernel.threads(3) == 3 and _ckernel.threads(np.int64(2)) == 2
+    monkeypatch.setenv("DRAGNET_THREADS", "4")
+    assert _ckernel.threads() == 4 and _ckernel.threads(1) == 1
+    for bad in ("0", "two", "1.5"):
+        monkeypatch.setenv("DRAGNET_THREADS", bad)
+        with pytest.raises(ValueError, match="DRAGNET_THREADS"):
+            _ckernel.threads()
+    monkeypatch.delenv("DRAGNET_THREADS")
+    x, r = np.array([[0.0, 0, 0], [0.01, 0, 0]]), np.array([0.004, 0.001])
+    for bad in (0, -1, 1.5, True):
+        with pytest.raises(ValueError, match="threads="):
+            predict_drag(x, r, (0, -1.0, 0), threads=bad)
+        with pytest.raises(ValueError, match="threads="):
+            bounding_volumes(x, r, threads=bad)

@@ -38,6 +38,7 @@ __all__ = [
     "library_path",
     "load",
     "nearest_large",
+    "threads",
 ]
 
 log = logging.getLogger(__name__)
@@ -45,9 +46,9 @@ log = logging.getLogger(__name__)
 SOURCE = Path(__file__).with_name("_kernel.c")
 #: No -march=native: the library must give the same results on every x86-64 / arm64 machine;
 #: -ffp-contract=off: no fused multiply-adds (clang contracts by default).
-CFLAGS = ("-O3", "-fPIC", "-shared", "-std=c99", "-ffp-contract=off")
+CFLAGS = ("-O3", "-fPIC", "-shared", "-std=c99", "-ffp-contract=off", "-pthread")
 LIBS = ("-lm",)
-_ABI = 1
+_ABI = 2
 _MODES = ("auto", "c", "numpy")
 
 _lock = threading.Lock()
@@ -175,11 +176,13 @@ def _bind(path: Path):
     i64 = np.ctypeslib.ndpointer(dtype=np.int64, flags="C_CONTIGUOUS")
     u8 = np.ctypeslib.ndpointer(dtype=np.uint8, flags="C_CONTIGUOUS")
     lib.dn_box_sums.restype = ctypes.c_int
-    lib.dn_box_sums.argtypes = [ctypes.c_int64, f64, f64, u8, ctypes.c_int64, i64, f64, f64]
+    lib.dn_box_sums.argtypes = [
+        *(ctypes.c_int64, f64, f64, u8, ctypes.c_int64, i64, f64, f64, ctypes.c_int)
+    ]
     lib.dn_nearest_large.restype = ctypes.c_int
     lib.dn_nearest_large.argtypes = [
         *(ctypes.c_int64, f64, f64),
-        *(ctypes.c_int64, i64, ctypes.c_int64, i64, ctypes.c_double, i64),
+        *(ctypes.c_int64, i64, ctypes.c_int64, i64, ctypes.c_double, i64, ctypes.c_int),
     ]
     return lib
 
@@ -217,7 +220,33 @@ def _reset():
         _state.update(lib=None, tried=False, error=None)
 
 
-def box_sums(lib, y, r, large, centre, half) -> np.ndarray:
+def threads(value=None) -> int:
+    """Threads of the kernel, an integer >= 1.
+
+    ``value`` if given, else ``DRAGNET_THREADS``, else the cores this process may run on
+    (``os.sched_getaffinity``), at most 8. Small calls (fewer than ~512 boxes per thread)
+    use fewer threads. Raises ValueError for a value that is not an integer >= 1.
+    """
+    if value is None:
+        env = os.environ.get("DRAGNET_THREADS", "").strip()
+        if not env:
+            try:
+                return max(1, min(8, len(os.sched_getaffinity(0))))
+            except (AttributeError, OSError):  # not on Linux
+                return max(1, min(8, os.cpu_count() or 1))
+        try:
+            t = int(env)
+        except ValueError:
+            t = 0
+        if t < 1:
+            raise ValueError(f"DRAGNET_THREADS={env!r} must be an integer >= 1")
+        return t
+    if isinstance(value, bool) or not isinstance(value, int | np.integer) or value < 1:
+        raise ValueError(f"threads={value!r} must be an integer >= 1")
+    return int(value)
+
+
+def box_sums(lib, y, r, large, centre, half, nthreads=None) -> np.ndarray:
     """The 5 box sums of :func:`dragnet.dem_hook._features._box_sums` (single frame), (5, M)."""
     y = np.ascontiguousarray(y, dtype=np.float64)
     r = np.ascontiguousarray(r, dtype=np.float64)
@@ -226,20 +255,22 @@ def box_sums(lib, y, r, large, centre, half) -> np.ndarray:
     h = np.ascontiguousarray(half, dtype=np.float64)
     m = len(c)
     out = np.empty((5, m))
-    rc = lib.dn_box_sums(len(y), y, r, lg, m, c, h, out)
+    rc = lib.dn_box_sums(len(y), y, r, lg, m, c, h, out, threads(nthreads))
     if rc != 0:
         raise MemoryError("dragnet C kernel: out of memory")
     return out
 
 
-def nearest_large(lib, x, r, large_idx, query, tol: float) -> np.ndarray:
+def nearest_large(lib, x, r, large_idx, query, tol: float, nthreads=None) -> np.ndarray:
     """:func:`dragnet.dem_hook._features._nearest_large` for ``len(large_idx) >= 1``, (M,)."""
     x = np.ascontiguousarray(x, dtype=np.float64)
     r = np.ascontiguousarray(r, dtype=np.float64)
     li = np.ascontiguousarray(large_idx, dtype=np.int64)
     q = np.ascontiguousarray(query, dtype=np.int64)
     out = np.empty(len(q), dtype=np.int64)
-    rc = lib.dn_nearest_large(len(x), x, r, len(li), li, len(q), q, float(tol), out)
+    rc = lib.dn_nearest_large(
+        len(x), x, r, len(li), li, len(q), q, float(tol), out, threads(nthreads)
+    )
     if rc != 0:
         raise MemoryError("dragnet C kernel: out of memory")
     return out.astype(np.intp, copy=False)

@@ -45,7 +45,9 @@ Compiled kernel
     and edge pieces by Gauss–Bonnet, with fewer arctangents), and each cut pair of equal
     spheres in equal boxes computed once for both. It agrees with the numpy path to ~1e-12
     (summation order differs). ``DRAGNET_KERNEL=numpy`` forces the numpy path; without a C
-    compiler it is used after one warning.
+    compiler it is used after one warning. The kernel runs on ``threads`` POSIX threads
+    (default ``DRAGNET_THREADS``, else the usable cores, at most 8; fewer for small calls);
+    the result does not depend on scheduling, and different counts agree to round-off.
 
 Positions are used as given: no periodic images are added (a periodic DEM cell must pass the
 images of the particles near its boundary).
@@ -398,7 +400,9 @@ def _pairs(tree: cKDTree, points: np.ndarray, radius: np.ndarray, p: float):
     return np.repeat(np.arange(len(points)), counts), j
 
 
-def _nearest_large(x: np.ndarray, r: np.ndarray, large: np.ndarray, query: np.ndarray):
+def _nearest_large(
+    x: np.ndarray, r: np.ndarray, large: np.ndarray, query: np.ndarray, threads=None
+):
     """Nearest large particle (smallest surface gap; ties to the lowest index) of ``query``."""
     large_idx = np.flatnonzero(large)
     out = np.full(len(query), -1, dtype=np.intp)
@@ -411,7 +415,7 @@ def _nearest_large(x: np.ndarray, r: np.ndarray, large: np.ndarray, query: np.nd
 
     lib = _ckernel.load()
     if lib is not None:  # a cell grid searched ring by ring, in C
-        return _ckernel.nearest_large(lib, x, r, large_idx, query, tol)
+        return _ckernel.nearest_large(lib, x, r, large_idx, query, tol, threads)
     tree = cKDTree(x[large_idx])
     todo = np.arange(len(query))
     k = min(4, len(large_idx))
@@ -433,7 +437,7 @@ def _nearest_large(x: np.ndarray, r: np.ndarray, large: np.ndarray, query: np.nd
 
 
 # --------------------------------------------------------------------------- box sums
-def _box_sums(x, r, large, centre, side, R, single: bool):
+def _box_sums(x, r, large, centre, side, R, single: bool, threads=None):
     """Sums over the particles in boxes of side ``side`` centred on particles ``centre``.
 
     ``R`` is (3, 3) if ``single`` (one flow frame for all boxes) else (M, 3, 3).
@@ -445,13 +449,18 @@ def _box_sums(x, r, large, centre, side, R, single: bool):
     m = len(centre)
     if m == 0:
         return np.zeros((5, m))
-    y = x @ R.T if single else x
+    if not single:
+        y = x
+    elif np.array_equal(R, np.eye(3)):  # flow along +y: x @ I.T == x exactly, spare the copy
+        y = x
+    else:
+        y = x @ R.T
     if single:
         from . import _ckernel  # here: importing the package loads no ctypes, builds nothing
 
         lib = _ckernel.load()
         if lib is not None:
-            return _ckernel.box_sums(lib, y, r, large, centre, 0.5 * side)
+            return _ckernel.box_sums(lib, y, r, large, centre, 0.5 * side, threads)
     out = np.zeros((5, m))
     # the centred particle itself, at the centre of its box
     h_all = 0.5 * side
@@ -539,16 +548,19 @@ def _frames(flow_direction, n: int, index: np.ndarray):
     return R, bool(np.all(np.abs(R - R[:1]) <= 1e-14))
 
 
-def _boxes(x, r, large, idx, flow_direction, box_size, length_scale, nearest=True):
+def _boxes(x, r, large, idx, flow_direction, box_size, length_scale, nearest=True, threads=None):
     """Validated-input core of :func:`bounding_volumes`."""
     n = len(x)
     R, single = _frames(flow_direction, n, idx)
-    near = _nearest_large(x, r, large, idx) if nearest else np.full(len(idx), -1, dtype=np.intp)
+    if nearest:
+        near = _nearest_large(x, r, large, idx, threads)
+    else:
+        near = np.full(len(idx), -1, dtype=np.intp)
     has = near >= 0
     safe = np.maximum(near, 0)
     ref_d = np.where(has, 2.0 * r[safe], 2.0 * r[idx])
     side = box_sides(box_size, n, idx, ref_d)
-    sums = _box_sums(x, r, large, idx, side, R[0] if single and len(R) else R, single)
+    sums = _box_sums(x, r, large, idx, side, R[0] if single and len(R) else R, single, threads)
     off = np.full((len(idx), 3), np.nan)
     if np.any(has):
         diff = x[idx[has]] - x[near[has]]
@@ -580,6 +592,7 @@ def bounding_volumes(
     box_size=None,
     length_scale: float = DEFAULT_LENGTH_SCALE,
     nearest: bool = True,
+    threads: int | None = None,
 ) -> BoundingVolumes:
     """Bounding-volume descriptors of the small particles of an assembly (the network inputs).
 
@@ -602,6 +615,9 @@ def bounding_volumes(
         Cell side [m] the scaled offsets refer to (the model's ``length_scale``).
     nearest : bool
         Search the nearest large particle (needed for d/D, the offsets and the packing rule).
+    threads : int, optional
+        Threads of the C kernel (default ``DRAGNET_THREADS``, else the usable cores, at most
+        8); results agree to round-off whatever the count.
 
     Returns
     -------
@@ -618,4 +634,8 @@ def bounding_volumes(
     ls = float(length_scale)
     if not (math.isfinite(ls) and ls > 0):
         raise ValueError(f"length_scale={length_scale!r} must be finite and > 0 m")
-    return _boxes(x, r, large, idx, flow_direction, box_size, ls, nearest)
+    if threads is not None:
+        from ._ckernel import threads as _threads
+
+        _threads(threads)  # a bad value fails here, not only when the kernel runs
+    return _boxes(x, r, large, idx, flow_direction, box_size, ls, nearest, threads)

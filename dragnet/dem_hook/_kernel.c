@@ -23,15 +23,27 @@
  * dn_nearest_large: the nearest large sphere by surface gap, ties to the lowest index, as
  * _features._nearest_large, by a ring search in a cell grid.
  *
- * Built by dragnet/dem_hook/_ckernel.py with  cc -O3 -fPIC -shared -std=c99 -ffp-contract=off.
+ * Threads: both entry points take a thread count. The cubes (queries) are split into contiguous
+ * runs of the visiting order, one per POSIX thread; each thread adds into its own buffer (the
+ * pair symmetry writes into other cubes' sums) and the buffers are summed in thread order, so a
+ * result does not depend on scheduling; with one thread the sums go straight into the output
+ * (the summation order of the single-threaded kernel). Different thread counts agree to
+ * round-off (~1e-16 relative).
+ *
+ * Built by dragnet/dem_hook/_ckernel.py with  cc -O3 -fPIC -shared -std=c99 -ffp-contract=off
+ * -pthread.
  */
+#define _POSIX_C_SOURCE 200809L
 #include <float.h>
 #include <math.h>
+#include <pthread.h>
 #include <stdint.h>
 #include <stdlib.h>
 #include <string.h>
 
-#define DN_ABI 1
+#define DN_ABI 2
+/* fewer cubes than this per thread: not worth a thread */
+#define DN_MIN_PER_THREAD 512
 #define HALF_PI 1.57079632679489661923132169163975144
 #define PI 3.14159265358979323846264338327950288
 #define TINY 1e-300
@@ -620,12 +632,114 @@ static void grid_query(const grid_t *g, const double c[3], double h, const pairs
     *area = s + is;
 }
 
+/* ------------------------------------------------------------------ threads */
+static int n_threads_for(int nthreads, int64_t m)
+{
+    int64_t t = nthreads > 1 ? nthreads : 1;
+    int64_t cap = m / DN_MIN_PER_THREAD;
+    if (t > cap) t = cap;
+    if (t > 64) t = 64;
+    return t > 1 ? (int)t : 1;
+}
+
+typedef struct {
+    const grid_t *grids;
+    const int *is_large;
+    int ng;
+    const double *y, *r, *h;
+    const uint8_t *large;
+    const int64_t *centre, *visit;
+    int64_t m;
+    int sym;
+    int64_t *gbox[2], *grank[2];
+    double *gh[2];
+} box_job_t;
+
+typedef struct {
+    const box_job_t *job;
+    int64_t t0, t1; /* run of the visiting order */
+    double *out;    /* (3, m) at least: solid volume, area, skeleton volume */
+} box_run_t;
+
+static void *box_run(void *arg)
+{
+    const box_run_t *R = arg;
+    const box_job_t *J = R->job;
+    double *out = R->out;
+    int64_t m = J->m;
+    pairs_t P;
+    P.out = out;
+    P.m = m;
+    for (int64_t t = R->t0; t < R->t1; ++t) {
+        int64_t q = J->visit[t];
+        const double *c = J->y + 3 * J->centre[q];
+        P.q = q;
+        P.qrank = t;
+        P.rc = J->r[J->centre[q]];
+        for (int k = 0; k < J->ng; ++k) {
+            double v, s;
+            P.box = J->sym ? J->gbox[k] : NULL;
+            P.rank = J->grank[k];
+            P.h = J->gh[k];
+            P.group_large = J->is_large[k];
+            P.same_group = (J->large[J->centre[q]] != 0) == J->is_large[k];
+            grid_query(&J->grids[k], c, J->h[q], &P, &v, &s);
+            out[q] += v;
+            out[m + q] += s;
+            if (J->is_large[k])
+                out[2 * m + q] += v;
+        }
+    }
+    return NULL;
+}
+
+/* the cube loop on nthreads threads; out (5, m) has its first 3 rows zero */
+static int run_box_job(const box_job_t *job, double *out, int nthreads)
+{
+    int64_t m = job->m;
+    int T = n_threads_for(nthreads, m);
+    if (T == 1) {
+        box_run_t R = {job, 0, m, out};
+        box_run(&R);
+        return 0;
+    }
+    box_run_t runs[64];
+    pthread_t tid[64];
+    int started[64];
+    double *buf = calloc((size_t)T * 3 * (size_t)m, sizeof(double));
+    if (!buf)
+        return -1;
+    for (int t = 0; t < T; ++t) {
+        runs[t].job = job;
+        runs[t].t0 = m * t / T;
+        runs[t].t1 = m * (t + 1) / T;
+        runs[t].out = buf + (size_t)t * 3 * (size_t)m;
+        started[t] = 0;
+    }
+    for (int t = 1; t < T; ++t)
+        started[t] = pthread_create(&tid[t], NULL, box_run, &runs[t]) == 0;
+    box_run(&runs[0]);
+    for (int t = 1; t < T; ++t) {
+        if (started[t])
+            pthread_join(tid[t], NULL);
+        else
+            box_run(&runs[t]); /* no thread: do its run here */
+    }
+    for (int t = 0; t < T; ++t) {
+        const double *b = buf + (size_t)t * 3 * (size_t)m;
+        for (int64_t q = 0; q < 3 * m; ++q)
+            out[q] += b[q];
+    }
+    free(buf);
+    return 0;
+}
+
 /* ------------------------------------------------------------------ entry point */
 /* y: (n, 3) positions in the flow frame; r: (n,); large: (n,) 0/1; centre: (m,) indices;
  * h: (m,) half-sides; out: (5, m) = solid volume, solid area, skeleton volume, own volume,
  * own area. Returns 0, or -1 if memory ran out. */
 int dn_box_sums(int64_t n, const double *y, const double *r, const uint8_t *large, int64_t m,
-                const int64_t *centre, const double *h, double *out)
+                const int64_t *centre, const double *h, double *out, int nthreads)
 {
     for (int64_t q = 0; q < 5 * m; ++q)
         out[q] = 0.0;
@@ -726,29 +840,24 @@ int dn_box_sums(int64_t n, const double *y, const double *r, const uint8_t *larg
         }
     }
     if (rc == 0) {
-        pairs_t P;
-        P.out = out;
-        P.m = m;
-        for (int64_t t = 0; t < m; ++t) {
-            int64_t q = visit[t];
-            const double *c = y + 3 * centre[q];
-            P.q = q;
-            P.qrank = t;
-            P.rc = r[centre[q]];
-            for (int k = 0; k < ng; ++k) {
-                double v, s;
-                P.box = sym ? gbox[k] : NULL;
-                P.rank = grank[k];
-                P.h = gh[k];
-                P.group_large = is_large[k];
-                P.same_group = (large[centre[q]] != 0) == is_large[k];
-                grid_query(&grids[k], c, h[q], &P, &v, &s);
-                out[q] += v;
-                out[m + q] += s;
-                if (is_large[k])
-                    out[2 * m + q] += v;
-            }
+        box_job_t job;
+        job.grids = grids;
+        job.is_large = is_large;
+        job.ng = ng;
+        job.y = y;
+        job.r = r;
+        job.large = large;
+        job.centre = centre;
+        job.h = h;
+        job.visit = visit;
+        job.m = m;
+        job.sym = sym;
+        for (int k = 0; k < 2; ++k) {
+            job.gbox[k] = gbox[k];
+            job.grank[k] = grank[k];
+            job.gh[k] = gh[k];
         }
+        rc = run_box_job(&job, out, nthreads);
     }
     for (int k = 0; k < 2; ++k) {
         free(gbox[k]);
@@ -813,9 +922,43 @@ static void ring_scan(const grid_t *g, const int64_t ci[3], int64_t k, const dou
 /* nearest large sphere (smallest surface gap; gaps within tol of the smallest go to the lowest
  * index) of the points x[query[q]]; large: indices of the large spheres (nl >= 1), ascending.
  * out: (m,) original indices. Returns 0 or -1 (no memory). As _features._nearest_large. */
+typedef struct {
+    const grid_t *g;
+    const double *x;
+    const int64_t *query;
+    double tol;
+    int64_t q0, q1, kmax;
+    int64_t *out;
+} near_run_t;
+
+static void *near_run(void *arg)
+{
+    const near_run_t *R = arg;
+    const grid_t *g = R->g;
+    for (int64_t q = R->q0; q < R->q1; ++q) {
+        const double *p = R->x + 3 * R->query[q];
+        int64_t ci[3];
+        for (int a = 0; a < 3; ++a)
+            ci[a] = cell_of(p[a], g->lo[a], g->inv_w, g->nc[a]);
+        double gmin = INFINITY;
+        int64_t k = 0;
+        /* cells at ring distance >= k + 1 are >= k w away (up to the cell-assignment margin) */
+        for (;; ++k) {
+            ring_scan(g, ci, k, p, &gmin, 0, 0.0, NULL);
+            if (k >= R->kmax || (double)k * g->w - g->margin - g->rmax > gmin + R->tol)
+                break;
+        }
+        int64_t best = INT64_MAX;
+        for (int64_t kk = 0; kk <= k; ++kk)
+            ring_scan(g, ci, kk, p, &gmin, 1, gmin + R->tol, &best);
+        R->out[q] = best;
+    }
+    return NULL;
+}
+
 int dn_nearest_large(int64_t n, const double *x, const double *r, int64_t nl,
                      const int64_t *large, int64_t m, const int64_t *query, double tol,
-                     int64_t *out)
+                     int64_t *out, int nthreads)
 {
     (void)n;
     if (m == 0)
@@ -841,23 +984,22 @@ int dn_nearest_large(int64_t n, const double *x, const double *r, int64_t nl,
         return -1;
     int64_t kmax = g.nc[0] > g.nc[1] ? g.nc[0] : g.nc[1];
     kmax = kmax > g.nc[2] ? kmax : g.nc[2];
-    for (int64_t q = 0; q < m; ++q) {
-        const double *p = x + 3 * query[q];
-        int64_t ci[3];
-        for (int a = 0; a < 3; ++a)
-            ci[a] = cell_of(p[a], g.lo[a], g.inv_w, g.nc[a]);
-        double gmin = INFINITY;
-        int64_t k = 0;
-        /* cells at ring distance >= k + 1 are >= k w away (up to the cell-assignment margin) */
-        for (;; ++k) {
-            ring_scan(&g, ci, k, p, &gmin, 0, 0.0, NULL);
-            if (k >= kmax || (double)k * g.w - g.margin - g.rmax > gmin + tol)
-                break;
-        }
-        int64_t best = INT64_MAX;
-        for (int64_t kk = 0; kk <= k; ++kk)
-            ring_scan(&g, ci, kk, p, &gmin, 1, gmin + tol, &best);
-        out[q] = best;
+    /* queries are independent: each thread writes its own run of out */
+    int T = n_threads_for(nthreads, m);
+    near_run_t runs[64];
+    pthread_t tid[64];
+    int started[64];
+    for (int t = 0; t < T; ++t) {
+        near_run_t R0 = {&g, x, query, tol, m * t / T, m * (t + 1) / T, kmax, out};
+        runs[t] = R0;
+        started[t] = t > 0 && pthread_create(&tid[t], NULL, near_run, &runs[t]) == 0;
+    }
+    near_run(&runs[0]);
+    for (int t = 1; t < T; ++t) {
+        if (started[t])
+            pthread_join(tid[t], NULL);
+        else
+            near_run(&runs[t]);
     }
     grid_free(&g);
     return 0;

@@ -137,6 +137,7 @@ def predict_drag(
     out_of_range: str = "cgm_s",
     range_tol: float = 1e-3,
     return_info: bool = False,
+    threads: int | None = None,
 ):
     """Fluid drag [N] on every particle of an assembly, from the drag network.
 
@@ -184,6 +185,9 @@ def predict_drag(
         Tolerance, as a fraction of each input's training span, >= 0.
     return_info : bool
         Also return a :class:`DragInfo` (it is logged at debug level in any case).
+    threads : int, optional
+        Threads of the C kernel of the box sums (default ``DRAGNET_THREADS``, else the usable
+        cores, at most 8). Results agree to round-off whatever the count.
 
     Returns
     -------
@@ -204,6 +208,10 @@ def predict_drag(
     tol = float(range_tol)
     if not (math.isfinite(tol) and tol >= 0):
         raise ValueError(f"range_tol={range_tol!r} must be finite and >= 0")
+    if threads is not None:
+        from ._ckernel import threads as _threads
+
+        _threads(threads)  # a bad value fails here, not only when the kernel runs
     x, r = _positions_radii(positions, radii)
     n = len(x)
     g = _gradient(pressure_gradient, n)
@@ -228,7 +236,7 @@ def predict_drag(
     t1 = time.perf_counter()
     want = _targets(targets, n)
     si = np.flatnonzero(is_small & want)
-    bv = _boxes(x, r, large, si, flow, box_size, length_scale)
+    bv = _boxes(x, r, large, si, flow, box_size, length_scale, threads=threads)
     has, side = bv.nearest >= 0, bv.box_size
     X = bv.matrix(names)
     timings["features"] = time.perf_counter() - t1
@@ -270,7 +278,7 @@ def predict_drag(
     # ---------------------------------------------------------------- large particles
     t3 = time.perf_counter()
     li = np.flatnonzero(large & want)
-    bl = _boxes(x, r, large, li, flow, box_size, length_scale, nearest=False)
+    bl = _boxes(x, r, large, li, flow, box_size, length_scale, nearest=False, threads=threads)
     side_l = bl.box_size
     area_l = 4.0 * math.pi * r[li] ** 2
     forces[li] = (area_l / bl.solid_area * gnorm[li] * side_l**3)[:, None] * unit[li]
