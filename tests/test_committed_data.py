@@ -91,6 +91,11 @@ def test_production_mesh_reproduces_a_committed_record():
     if not path.is_file():
         pytest.skip(f"{path} is not committed")
     rec = json.loads(path.read_text())
+    import gmsh
+
+    made_with = json.loads(rec["versions"])["gmsh"]
+    if gmsh.__version__ != made_with:  # another gmsh meshes differently (Debian 13: 4.13)
+        pytest.skip(f"record meshed with gmsh {made_with}, this is gmsh {gmsh.__version__}")
     case = GRID[case_id]
     cm = mesh_cell(UnitCell(case.params(clearance=rec["clearance"])), "production")
     assert cm.stats.n_cells == rec["n_cells"]
