@@ -141,6 +141,16 @@ def kernel_name() -> str:
         return f"unavailable ({e})"
 
 
+def kernel_threads() -> str:
+    """Threads of the C kernel here (``DRAGNET_THREADS`` or the usable cores)."""
+    from dragnet.dem_hook import _ckernel
+
+    try:
+        return str(_ckernel.threads())
+    except ValueError as e:
+        return f"invalid ({e})"
+
+
 def fmt(r) -> str:
     name = r["law"] + (" +images" if r["images"] else "")
     return (
@@ -176,9 +186,9 @@ def main(argv=None) -> int:
     lines = [
         "# OMP_NUM_THREADS=1 .venv/bin/python benchmarks/bench_yade_hook.py "
         + " ".join(argv if argv is not None else sys.argv[1:]),
-        f"# {time.strftime('%Y-%m-%d')}, {platform.platform()}, {os.cpu_count()} cores "
-        f"(shared with a background dataset sweep), load average {os.getloadavg()[0]:.1f} at "
-        f"the start; box sums: {kernel_name()}",
+        f"# {time.strftime('%Y-%m-%d')}, {platform.platform()}, {os.cpu_count()} cores, load "
+        f"average {os.getloadavg()[0]:.1f} at the start; box sums: {kernel_name()}, "
+        f"{kernel_threads()} kernel thread(s) (DRAGNET_THREADS)",
     ]
     recs = []
     for law in args.laws:
