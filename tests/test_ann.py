@@ -542,3 +542,23 @@ def test_evaluation_reports_the_faxen_baseline():
     # Faxén (no wall reflections) is a lower bound of the resolved drag nearly everywhere
     assert np.mean(s.predictions["faxen"] < s.y_true) > 0.9
     assert set(s.metrics) == {"network", "cgm_v", "cgm_s", "faxen"}
+
+
+def test_evaluation_of_a_mixed_dataset_reports_each_packing(tmp_path):
+    from dragnet.ann import evaluate_model, read_training_csv, regression_metrics
+
+    m = DragModel.load(DATA / "ann_golden_model.npz")
+    path = _write_csv(tmp_path / "mixed.csv", 40, 4)
+    lines = path.read_text().splitlines()
+    for i in range(1, 16):  # rows 0..14 become BCC
+        lines[i] = lines[i].replace(",SC,", ",BCC,", 1)
+    path.write_text("\n".join(lines) + "\n")
+    data = read_training_csv(path, features=m.feature_names)
+    ev = evaluate_model(m, read_training_csv(path, features=m.feature_names), extra={"x": data})
+    assert {"x", "x:SC", "x:BCC"} <= set(ev.sets) and "x:FCC" not in ev.sets
+    assert ev.sets["x:SC"].n + ev.sets["x:BCC"].n == ev.sets["x"].n == 40
+    bcc = np.array([p == "BCC" for p in data.packing])
+    assert bcc.sum() == 15
+    ref = regression_metrics(data.y[bcc], m.predict(data.X[bcc]))
+    assert ev.sets["x:BCC"].metrics["network"] == ref
+    assert "x:BCC" in ev.table()

@@ -98,17 +98,20 @@ class Evaluation:
 
     def table(self) -> str:
         """Human-readable report: metrics per set and predictor, then network bands."""
-        lines = [f"{'set':10s} {'n':>5s} {'predictor':9s} {'MSE':>10s} {'RMSE':>10s} {'R2':>9s}"]
+        w = max([10, *(len(k) for k in self.sets)])
+        lines = [f"{'set':{w}s} {'n':>5s} {'predictor':9s} {'MSE':>10s} {'RMSE':>10s} {'R2':>9s}"]
         for name, s in self.sets.items():
             for p, m in s.metrics.items():
-                lines.append(f"{name:10s} {m.n:5d} {p:9s} {m.mse:10.3e} {m.rmse:10.3e} {m.r2:9.5f}")
+                lines.append(
+                    f"{name:{w}s} {m.n:5d} {p:9s} {m.mse:10.3e} {m.rmse:10.3e} {m.r2:9.5f}"
+                )
         lines.append("relative error |pred - fem| / fem by d/D band (network | CGM-V | CGM-S):")
         for name, s in self.sets.items():
             for i, b in enumerate(s.bands["network"]):
                 v = s.bands["cgm_v"][i]
                 c = s.bands["cgm_s"][i]
                 lines.append(
-                    f"  {name:10s} d/D [{b.lo:.3f}, {b.hi:.3f}) n={b.n:4d}  median "
+                    f"  {name:{w}s} d/D [{b.lo:.3f}, {b.hi:.3f}) n={b.n:4d}  median "
                     f"{100 * b.median:7.3f}% p90 {100 * b.p90:7.3f}% max {100 * b.max:8.3f}%"
                     f"  | median {100 * v.median:6.1f}% | median {100 * c.median:6.1f}%"
                 )
@@ -204,7 +207,8 @@ def evaluate_model(
     data : TrainingData
         Rows read with the model's feature names (:func:`~dragnet.ann.read_training_csv`).
     extra : mapping of str to TrainingData, optional
-        Further datasets, each evaluated as a whole under its name.
+        Further datasets, each evaluated as a whole under its name and, when it holds more
+        than one packing, per packing under ``"name:SC"``, ``"name:BCC"``, ``"name:FCC"``.
     band_edges : sequence of float
         d/D band edges.
     """
@@ -231,4 +235,17 @@ def evaluate_model(
     for name, d in (extra or {}).items():
         p = _predictions(model, d)
         sets[name] = _set_eval(name, d.y, p, d.columns["d_over_D"], band_edges)
+        # per packing too: a mixed set's R² can hide one packing that the network misses
+        packs = np.asarray(d.packing)
+        kinds = [k for k in ("SC", "BCC", "FCC") if np.any(packs == k)]
+        if len(kinds) > 1:
+            for k in kinds:
+                m = packs == k
+                sets[f"{name}:{k}"] = _set_eval(
+                    f"{name}:{k}",
+                    d.y[m],
+                    {q: v[m] for q, v in p.items()},
+                    d.columns["d_over_D"][m],
+                    band_edges,
+                )
     return Evaluation(sets=sets, band_edges=tuple(float(e) for e in band_edges))
