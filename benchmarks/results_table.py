@@ -80,6 +80,16 @@ def main(argv=None) -> int:
         fm, frel = _faxen_metrics(csv, ids)
         row = f"| {name} ({s.n}) | faxen | {fm.mse:.3g} | {fm.rmse:.3g} | {fm.r2:.4f} |"
         print(f"{row} {frel:.1%} | |")
+        for k in ("SC", "BCC", "FCC"):  # the network per packing (hold-out only)
+            sk = ev.sets.get(f"{name}:{k}")
+            if sk is None:
+                continue
+            m = sk.metrics["network"]
+            rel = np.median(np.abs(np.asarray(sk.predictions["network"]) / sk.y_true - 1))
+            print(
+                f"| {name} {k} ({sk.n}) | network | {m.mse:.3g} | {m.rmse:.3g} | {m.r2:.4f} | "
+                f"{rel:.1%} | |"
+            )
     print()
     print("Network: median relative error per d/D band on the test split:")
     print()
