@@ -516,6 +516,30 @@ def test_shipped_model_meets_the_targets_on_its_test_split():
     assert all(b.median <= 0.02 for b in bands), report
 
 
+HOLDOUT = ROOT / "data" / "random_holdout.csv"
+
+
+@pytest.mark.skipif(not HOLDOUT.is_file(), reason="no data/random_holdout.csv")
+@pytest.mark.xfail(
+    _ROWS < _GRID,
+    reason=f"the shipped model is trained on {_ROWS} of the {_GRID} Table 5.1 cases (the "
+    "dataset sweep is still running); the target applies to the model of the full grid",
+    strict=False,
+)
+def test_shipped_model_meets_the_holdout_target():
+    """R² >= 0.99 on the random off-grid hold-out set, which training never saw."""
+    m = load_model()
+    ho = read_training_csv(HOLDOUT, features=m.feature_names)
+    assert not set(ho.case_ids) & set(m.case_ids), "hold-out cases among the training rows"
+    s = evaluate_model(m, ho, extra={"hold-out": ho}).sets
+    report = ", ".join(
+        f"{k} R2 {s[k].metrics['network'].r2:.4f}"
+        for k in ("hold-out", "hold-out:SC", "hold-out:BCC", "hold-out:FCC")
+        if k in s
+    )
+    assert s["hold-out"].metrics["network"].r2 >= 0.99, report
+
+
 @pytest.mark.skipif(not TABLE51.is_file(), reason="no data/table51.csv")
 def test_figures_are_written(tmp_path):
     m = load_model()
