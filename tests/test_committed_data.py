@@ -20,8 +20,10 @@ def _rows(name):
     return read_dataset_csv(path)
 
 
-@pytest.mark.parametrize("name", ["table51.csv", "random_holdout.csv"])
+@pytest.mark.parametrize("name", ["table51.csv", "random_holdout.csv", "random_select.csv"])
 def test_committed_dataset_rows(name):
+    if name == "random_select.csv" and not (DATA / name).is_file():
+        pytest.skip(f"data/{name} is not committed yet")
     rows = _rows(name)
     assert rows, f"{name} is empty"
     ids = [r["case_id"] for r in rows]
@@ -63,6 +65,20 @@ def test_holdout_is_off_grid_and_from_the_seeded_draw():
         want |= {c.case_id for c in random_cases(100, pk, seed=1 + i, clearance=2e-5)}
     ids = {r["case_id"] for r in rows}
     assert ids <= want and not ids & set(GRID)
+
+
+def test_selection_set_is_off_grid_from_its_own_seeds_and_apart_from_the_holdout():
+    # the set that chooses the default model among seeds (benchmarks/train_default.py
+    # --select-on): random like the hold-out, but drawn from other seeds, never the hold-out
+    if not (DATA / "random_select.csv").is_file():
+        pytest.skip("data/random_select.csv is not committed yet")
+    rows = _rows("random_select.csv")
+    want = set()
+    for i, pk in enumerate(("SC", "BCC", "FCC")):
+        want |= {c.case_id for c in random_cases(50, pk, seed=11 + i, clearance=2e-5)}
+    ids = {r["case_id"] for r in rows}
+    holdout = {r["case_id"] for r in _rows("random_holdout.csv")}
+    assert ids <= want and not ids & set(GRID) and not ids & holdout
 
 
 _N51 = len(_rows("table51.csv")) if (DATA / "table51.csv").is_file() else 0
