@@ -3,13 +3,15 @@
     .venv/bin/python benchmarks/train_default.py [--data data/table51.csv] [--seeds 0 [1 2 ...]]
         [--target-transform log] [--out dragnet/ann/models/default.npz]
 
-Trains one network per seed (the split and the initial weights follow the seed) and keeps one:
-with ``--select-on CSV``, the one with the lowest MSE of the normalised drag on that dataset
+Trains one network per seed (the split and the initial weights follow the seed) and keeps one.
+Seeds whose validation split meets the issue's test-split targets (R² >= 0.999, median
+relative error <= 2 % in every d/D band) come first; among them (all seeds if none does),
+with ``--select-on CSV`` the one with the lowest MSE of the normalised drag on that dataset
 (off-grid random cases, e.g. ``data/random_select.csv``: neither the training data nor the
-hold-out); otherwise the one with the lowest best-validation MSE. The test split plays no part
-in the choice. Writes the model atomically and prints its metrics and the training wall time.
-Reproducible: the same CSVs and seeds give the same model (same weights on the same numpy/torch
-build).
+hold-out), otherwise the one with the lowest best-validation MSE. The test split and the
+hold-out play no part in the choice. Writes the model atomically and prints its metrics and
+the training wall time. Reproducible: the same CSVs and seeds give the same model (same weights
+on the same numpy/torch build).
 
 Why an off-grid selection set: over 30 seeds on the Table 5.1 grid, the validation split's MSE
 and R² do not rank the networks by their accuracy off the grid (rank correlation with the
@@ -29,6 +31,10 @@ import numpy as np  # noqa: E402
 
 from dragnet.ann import read_training_csv  # noqa: E402
 from dragnet.ann._training import train_from_csv  # noqa: E402
+
+#: The issue's test-split targets, applied to the validation split when choosing a seed.
+VAL_R2 = 0.999
+VAL_BAND_MEDIAN = 0.02
 
 
 def main(argv=None):
@@ -52,7 +58,7 @@ def main(argv=None):
     select = None
 
     t0 = time.perf_counter()
-    best = best_score = None
+    best = best_key = best_score = best_ok = None
     for seed in args.seeds:
         res = train_from_csv(
             args.data, seed=seed, max_epochs=args.max_epochs, target_transform=args.target_transform
@@ -72,18 +78,31 @@ def main(argv=None):
             f"{res.seconds:.1f} s",
             flush=True,
         )
-        if best is None or score < best_score:
-            best, best_score = res, score
+        # the test-split targets, checked on the validation split (the test split
+        # plays no part): a seed that meets them is preferred to any that does not
+        val = res.evaluation.sets["val"]
+        ok = val.metrics["network"].r2 >= VAL_R2 and all(
+            b.median <= VAL_BAND_MEDIAN for b in val.bands["network"] if b.n
+        )
+        print(f"    validation split meets the test-split targets: {ok}", flush=True)
+        key = (not ok, score)
+        if best is None or key < best_key:
+            best, best_key, best_score, best_ok = res, key, score, ok
     wall = time.perf_counter() - t0
     meta = dict(best.model.metadata)
     meta["selection"] = {
         "seeds": list(args.seeds),
         "chosen_seed": meta["params"]["random_state"],
         "criterion": (
-            f"lowest MSE of the normalised drag on {args.select_on}"
-            if select is not None
-            else "lowest best-validation MSE"
+            "among the seeds whose validation split meets the test-split targets (R2 >= "
+            f"{VAL_R2}, every d/D band median <= {VAL_BAND_MEDIAN:.0%}; all seeds if none), "
+            + (
+                f"the lowest MSE of the normalised drag on {args.select_on}"
+                if select is not None
+                else "the lowest best-validation MSE"
+            )
         ),
+        "validation_meets_targets": bool(best_ok),
         "score": best_score,
         "total_time_s": wall,
         "command": "benchmarks/train_default.py " + " ".join(sys.argv[1:]),
