@@ -30,7 +30,7 @@ sys.path.insert(0, str(ROOT))
 import numpy as np  # noqa: E402
 
 from dragnet.ann import read_training_csv  # noqa: E402
-from dragnet.ann._training import train_from_csv  # noqa: E402
+from dragnet.ann._training import FEATURES, train_from_csv  # noqa: E402
 
 #: The issue's test-split targets, applied to the validation split when choosing a seed.
 VAL_R2 = 0.999
@@ -44,6 +44,13 @@ def main(argv=None):
     p.add_argument("--seeds", type=int, nargs="+", default=[0])
     p.add_argument("--target-transform", choices=("log", "none"), default="log")
     p.add_argument("--max-epochs", type=int, default=1000)
+    p.add_argument(
+        "--extra-input",
+        nargs="+",
+        default=[],
+        metavar="COLUMN",
+        help="dataset columns added to the study's 7 inputs (e.g. faxen), for comparisons",
+    )
     p.add_argument(
         "--select-on",
         default=None,
@@ -61,7 +68,11 @@ def main(argv=None):
     best = best_key = best_score = best_ok = None
     for seed in args.seeds:
         res = train_from_csv(
-            args.data, seed=seed, max_epochs=args.max_epochs, target_transform=args.target_transform
+            args.data,
+            features=(*FEATURES, *args.extra_input),
+            seed=seed,
+            max_epochs=args.max_epochs,
+            target_transform=args.target_transform,
         )
         tr = res.model.metadata["training"]
         test = res.evaluation.sets["test"].metrics["network"]
