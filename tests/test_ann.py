@@ -483,23 +483,7 @@ def test_shipped_model_file_and_provenance():
     assert meta["data"]["case_ids_sha256"] == case_ids_sha256(m.case_ids)
 
 
-def _shipped_rows_vs_grid() -> tuple[int, int]:
-    from dragnet.dataset import grid_cases
-
-    n_grid = len(grid_cases("all", clearance=2e-5))
-    data = load_model().metadata["data"]
-    return data["n_rows_used"] + len(data.get("nonpositive_target_left_out", ())), n_grid
-
-
-_ROWS, _GRID = _shipped_rows_vs_grid()
-
-
-@pytest.mark.xfail(
-    _ROWS < _GRID,
-    reason=f"the shipped model is trained on {_ROWS} of the {_GRID} Table 5.1 cases (the "
-    "dataset sweep is still running); the targets apply to the full grid",
-    strict=False,
-)
+@pytest.mark.skipif(not TABLE51.is_file(), reason="no data/table51.csv")
 def test_shipped_model_meets_the_targets_on_its_test_split():
     """R² >= 0.999 on the test split and median relative error <= 2 % in every d/D band."""
     m = load_model()
@@ -520,12 +504,6 @@ HOLDOUT = ROOT / "data" / "random_holdout.csv"
 
 
 @pytest.mark.skipif(not HOLDOUT.is_file(), reason="no data/random_holdout.csv")
-@pytest.mark.xfail(
-    _ROWS < _GRID,
-    reason=f"the shipped model is trained on {_ROWS} of the {_GRID} Table 5.1 cases (the "
-    "dataset sweep is still running); the target applies to the model of the full grid",
-    strict=False,
-)
 def test_shipped_model_meets_the_holdout_target():
     """R² >= 0.99 on the random off-grid hold-out set, which training never saw."""
     m = load_model()
