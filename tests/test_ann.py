@@ -509,6 +509,8 @@ def test_shipped_model_meets_the_holdout_target():
     m = load_model()
     ho = read_training_csv(HOLDOUT, features=m.feature_names)
     assert not set(ho.case_ids) & set(m.case_ids), "hold-out cases among the training rows"
+    # nor did it choose the model among seeds (benchmarks/train_default.py --select-on)
+    assert "holdout" not in m.metadata.get("selection", {}).get("criterion", "")
     s = evaluate_model(m, ho, extra={"hold-out": ho}).sets
     report = ", ".join(
         f"{k} R2 {s[k].metrics['network'].r2:.4f}"
