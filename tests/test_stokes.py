@@ -128,7 +128,8 @@ def test_out_of_core_direct_solve_gives_the_in_core_forces(coarse_results, tmp_p
 
     cm, ref = coarse_results["BCC"]
     monkeypatch.setenv("MUMPS_OOC_TMPDIR", str(tmp_path))
-    monkeypatch.delenv("MUMPS_OOC_PREFIX", raising=False)
+    # a prefix inherited from a parent process is renamed after this one
+    monkeypatch.setenv("MUMPS_OOC_PREFIX", "dragnet-mumps-1-")
     dead = subprocess.run(
         [sys.executable, "-c", "import os; print(os.getpid())"],
         capture_output=True,
@@ -150,6 +151,11 @@ def test_out_of_core_direct_solve_gives_the_in_core_forces(coarse_results, tmp_p
     assert sorted(f.name for f in tmp_path.iterdir()) == [mine.name]
     with pytest.raises(ValueError, match="out_of_core_dofs=-1"):
         StokesParams(out_of_core_dofs=-1)
+    from dragnet.stokes._solver import _mumps_out_of_core_env
+
+    monkeypatch.setenv("MUMPS_OOC_PREFIX", "mine-")  # the user's own prefix is kept
+    _mumps_out_of_core_env()
+    assert os.environ["MUMPS_OOC_PREFIX"] == "mine-"
 
 
 def test_richardson_recovers_known_order():

@@ -448,14 +448,16 @@ def _mumps_out_of_core_env() -> None:
 
     MUMPS deletes its files when the factorisation is destroyed; a process killed meanwhile
     leaves them behind, so files of processes of this host that no longer run are removed.
-    ``MUMPS_OOC_TMPDIR`` and ``MUMPS_OOC_PREFIX`` set by the user are respected.
+    ``MUMPS_OOC_TMPDIR`` and a ``MUMPS_OOC_PREFIX`` of the user's are respected.
     """
     import os
     import tempfile
     from pathlib import Path
 
     tmp = os.environ.setdefault("MUMPS_OOC_TMPDIR", tempfile.gettempdir())
-    os.environ.setdefault("MUMPS_OOC_PREFIX", f"{_OOC_PREFIX}{os.getpid()}-")
+    # ours (unset, or inherited from a parent process): named after this process
+    if os.environ.get("MUMPS_OOC_PREFIX", _OOC_PREFIX).startswith(_OOC_PREFIX):
+        os.environ["MUMPS_OOC_PREFIX"] = f"{_OOC_PREFIX}{os.getpid()}-"
     for f in Path(tmp).glob(f"{_OOC_PREFIX}*"):
         pid = f.name[len(_OOC_PREFIX) :].split("-", 1)[0]
         if pid.isdigit() and Path("/proc/self").exists() and not Path(f"/proc/{pid}").exists():
