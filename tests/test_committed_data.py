@@ -117,3 +117,14 @@ def test_production_mesh_reproduces_a_committed_record():
     assert cm.stats.n_cells == rec["n_cells"]
     # (gmsh's volume against dolfinx's quadrature: equal to ~1e-11, a moved node changes it ~1e-6)
     assert cm.stats.fluid_volume / rec["L"] ** 3 == pytest.approx(rec["porosity_mesh"], rel=1e-9)
+
+
+@pytest.mark.xfail(
+    strict=True,
+    reason="unmet target of the Stokes issue: the surface-integral balance of production solves "
+    "is 0.7-1.5 %, converging ~O(h) with the skeleton mesh (README, "
+    "benchmarks/results/surface_balance.txt); the variational forces balance to ~1e-7",
+)
+def test_surface_integral_balance_meets_the_half_percent_target():
+    worst = max(r["balance_error"] for r in _rows("table51.csv") + _rows("random_holdout.csv"))
+    assert worst <= 0.005, f"worst surface-integral balance error {worst:.4f}"
