@@ -549,7 +549,11 @@ def _frames(flow_direction, n: int, index: np.ndarray):
 
 
 def _boxes(x, r, large, idx, flow_direction, box_size, length_scale, nearest=True, threads=None):
-    """Validated-input core of :func:`bounding_volumes`."""
+    """Validated-input core of :func:`bounding_volumes` (and of ``predict_drag``)."""
+    if threads is not None:
+        from ._ckernel import threads as _threads
+
+        _threads(threads)  # a bad value fails whichever path runs (C kernel or numpy)
     n = len(x)
     R, single = _frames(flow_direction, n, idx)
     if nearest:
@@ -634,8 +638,4 @@ def bounding_volumes(
     ls = float(length_scale)
     if not (math.isfinite(ls) and ls > 0):
         raise ValueError(f"length_scale={length_scale!r} must be finite and > 0 m")
-    if threads is not None:
-        from ._ckernel import threads as _threads
-
-        _threads(threads)  # a bad value fails here, not only when the kernel runs
     return _boxes(x, r, large, idx, flow_direction, box_size, ls, nearest, threads)

@@ -208,10 +208,6 @@ def predict_drag(
     tol = float(range_tol)
     if not (math.isfinite(tol) and tol >= 0):
         raise ValueError(f"range_tol={range_tol!r} must be finite and >= 0")
-    if threads is not None:
-        from ._ckernel import threads as _threads
-
-        _threads(threads)  # a bad value fails here, not only when the kernel runs
     x, r = _positions_radii(positions, radii)
     n = len(x)
     g = _gradient(pressure_gradient, n)
