@@ -54,7 +54,6 @@ def register(subparsers) -> argparse.ArgumentParser:
 def result_record(res, cell) -> dict:
     """The JSON record of a :class:`~dragnet.stokes.StokesResult` (keys of the CLI contract)."""
     rec = cell_record(cell)
-    total = res.total_force
     rec.update(
         mode=res.params.mode,
         forces=[
@@ -70,21 +69,11 @@ def result_record(res, cell) -> dict:
         face_forces=res.face_forces,
         small_drag=res.small_drag if cell.small else None,
         small_drag_normalized=res.small_drag_normalized if cell.small else None,
-        small_drag_surface_normalized=(
-            res.force("small").F_surface[1] / total if cell.small else None
-        ),
-        flux=res.flux,
+        small_drag_surface_normalized=res.small_drag_surface_normalized if cell.small else None,
         superficial_velocity=res.superficial_velocity,
-        permeability=res.permeability,
         porosity=res.porosity,
-        balance_error=res.balance_error,
-        balance_error_variational=res.balance_error_variational,
         balance_error_faces=res.balance_error_faces,
-        n_cells=res.mesh.n_cells,
-        n_dofs=res.n_dofs,
-        iterations=res.solver.iterations,
-        solver=res.solver.ksp,
-        residual=res.solver.residual,
+        **res.diagnostics(),
         wall_time_s=res.timings.total,
         timings=dataclasses.asdict(res.timings),
         mesh=dataclasses.asdict(res.mesh),

@@ -176,23 +176,14 @@ def run_case(
         rec.update(cell.features())
         res = solve(cell, resolution, params, comm=comm or MPI.COMM_SELF)
         small = res.force("small")
-        total = res.total_force
         rec.update(
             porosity_mesh=res.porosity,
             fem_drag=res.small_drag_normalized,
-            fem_drag_surface=small.F_surface[1] / total,
+            fem_drag_surface=res.small_drag_surface_normalized,
             fem_fx=small.F[0],
             fem_fy=small.F[1],
             fem_fz=small.F[2],
-            balance_error=res.balance_error,
-            balance_error_variational=res.balance_error_variational,
-            flux=res.flux,
-            permeability=res.permeability,
-            n_cells=int(res.mesh.n_cells),
-            n_dofs=int(res.n_dofs),
-            iterations=int(res.solver.iterations),
-            residual=res.solver.residual,
-            solver=res.solver.ksp,
+            **res.diagnostics(),
             mesh_params=_json_str(res.mesh_params),
             versions=_json_str(res.versions or {}),
             status="ok",

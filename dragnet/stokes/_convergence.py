@@ -134,7 +134,7 @@ def convergence_study(
                 n_cells=res.mesh.n_cells,
                 n_dofs=res.n_dofs,
                 drag=small.F[1] / res.total_force,
-                drag_surface=small.F_surface[1] / res.total_force,
+                drag_surface=res.small_drag_surface_normalized,
                 balance_error=res.balance_error,
                 wall_time_s=res.timings.total,
             )

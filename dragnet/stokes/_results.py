@@ -243,6 +243,31 @@ class StokesResult:
         """Small-sphere drag / (ΔP L²)."""
         return self.small_drag / self.total_force
 
+    @property
+    def small_drag_surface_normalized(self) -> float:
+        """Small-sphere drag by the raw surface integral / (ΔP L²) (a diagnostic)."""
+        return self.force("small").F_surface[1] / self.total_force
+
+    def diagnostics(self) -> dict:
+        """The accuracy and cost figures that go with every stored force (plain JSON scalars).
+
+        Keys: ``flux`` [m³/s], ``permeability`` [m²], ``balance_error`` (surface integral) and
+        ``balance_error_variational`` (relative to ΔP·L²), ``n_cells``, ``n_dofs``,
+        ``iterations``, ``residual`` and ``solver`` (the KSP type). Shared by the CLI's JSON
+        and the dataset records, so that both carry the same figures under the same names.
+        """
+        return {
+            "flux": float(self.flux),
+            "permeability": float(self.permeability),
+            "balance_error": float(self.balance_error),
+            "balance_error_variational": float(self.balance_error_variational),
+            "n_cells": int(self.mesh.n_cells),
+            "n_dofs": int(self.n_dofs),
+            "iterations": int(self.solver.iterations),
+            "residual": float(self.solver.residual),
+            "solver": self.solver.ksp,
+        }
+
     def to_dict(self) -> dict:
         """Plain-JSON representation."""
         d = asdict(replace(self, fields=None))
