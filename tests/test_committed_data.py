@@ -85,13 +85,10 @@ _N51 = len(_rows("table51.csv")) if (DATA / "table51.csv").is_file() else 0
 _NHO = len(_rows("random_holdout.csv")) if (DATA / "random_holdout.csv").is_file() else 0
 
 
-@pytest.mark.xfail(
-    _N51 < len(GRID) or _NHO < 300,
-    reason=f"sweeps still running: table51 {_N51}/{len(GRID)}, holdout {_NHO}/300",
-    strict=False,
-)
 def test_datasets_are_complete():
-    assert _N51 == len(GRID) and _NHO >= 300
+    # every valid Table 5.1 case of the three packings, and the 300-case hold-out
+    assert _N51 == len(GRID), f"table51.csv holds {_N51} of the {len(GRID)} valid grid cases"
+    assert _NHO >= 300, f"random_holdout.csv holds {_NHO} cases, fewer than 300"
 
 
 @pytest.mark.fem
