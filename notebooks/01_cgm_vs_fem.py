@@ -82,7 +82,7 @@ for p in packings:
 #
 # - Below d/D = 0.44, the study's limit for the coarse-grid method, CGM-V underestimates the
 #   median FEM drag at every size that has at least 5 FEM cases (a median of fewer positions
-#   says little: the drag varies by a factor of ~30 with position, see notebook 02). It is
+#   says little: the drag varies by a factor of up to ~100 with position, see notebook 02). It is
 #   never within ±25 % there, because a volume share ∝ d³ cannot follow a drag that grows
 #   roughly ∝ d.
 # - CGM-S (∝ d²) is closer than CGM-V at those sizes, but it still underestimates the

@@ -54,7 +54,7 @@ for law in LAWS:
 
 # %%
 fig, ax = plt.subplots(figsize=(6, 4))
-for law, (summary, df) in runs.items():
+for law, (_summary, df) in runs.items():
     m0 = df.eroded_mass_kg.iloc[0] + df.remaining_mass_kg.iloc[0]
     ax.plot(df.time_s, df.eroded_mass_kg / m0, label=law)
 ax.set_xlabel("time [s]")
