@@ -120,7 +120,7 @@ def test_production_mesh_reproduces_a_committed_record():
     strict=True,
     reason="unmet target of the Stokes issue: the surface-integral balance of production solves "
     "is 0.7-1.5 %, converging ~O(h) with the skeleton mesh (README, "
-    "benchmarks/results/surface_balance.txt); the variational forces balance to ~1e-7",
+    "benchmarks/results/surface_balance.txt); the variational forces balance to <= 4.1e-5",
 )
 def test_surface_integral_balance_meets_the_half_percent_target():
     worst = max(r["balance_error"] for r in _rows("table51.csv") + _rows("random_holdout.csv"))
