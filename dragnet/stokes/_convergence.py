@@ -127,13 +127,12 @@ def convergence_study(
     for k in range(levels):
         mp = base.refined(coarsest / ratio**k)
         res = solve(cell, mp, params)
-        small = res.force("small")
         rows.append(
             dict(
                 scale=mp.scale,
                 n_cells=res.mesh.n_cells,
                 n_dofs=res.n_dofs,
-                drag=small.F[1] / res.total_force,
+                drag=res.small_drag_normalized,
                 drag_surface=res.small_drag_surface_normalized,
                 balance_error=res.balance_error,
                 wall_time_s=res.timings.total,
