@@ -56,16 +56,25 @@ def main(argv=None):
     ap.add_argument("--levels", type=int, default=3)
     ap.add_argument("--ratio", type=float, default=1.3)
     ap.add_argument("--coarsest", type=float, default=1.69)
+    ap.add_argument(
+        "--base", default="production", choices=tuple(RESOLUTIONS), help="resolution studied"
+    )
     args = ap.parse_args(argv)
     args.out.mkdir(parents=True, exist_ok=True)
-    base = RESOLUTIONS["production"]
+    base = RESOLUTIONS[args.base]
     rows = []
     for name, packing, d, pos in CASES:
         if args.cases and name not in args.cases:
             continue
         path = args.out / f"{name}.json"
-        if path.exists():  # resumable
-            rows.append(json.loads(path.read_text()))
+        if path.exists():  # resumable, for the same base settings only
+            rec = json.loads(path.read_text())
+            if rec.get("base") != dataclasses.asdict(base):
+                raise SystemExit(
+                    f"{path} was computed with other base settings ({rec.get('base')}), not "
+                    f"those of --base {args.base}; use another --out"
+                )
+            rows.append(rec)
             continue
         try:
             cell = UnitCell.from_params(packing, d=d, center=pos, clearance=2e-5)
@@ -103,8 +112,10 @@ def main(argv=None):
             + ", ".join(f"{100 * lv.error_estimate:.2f}%" for lv in st.levels),
             flush=True,
         )
-    # production = scale 1.0 of the base: its error estimate per case
+    # scale 1.0 of the base: its error estimate per case
     lines = [
+        f"base `{args.base}`: {base}",
+        "",
         "| case | d [m] | order | extrapolated drag | est. error per level (scale) | dofs at 1.0 |",
         "|---|---|---|---|---|---|",
     ]
@@ -125,8 +136,9 @@ def main(argv=None):
     if prod_err:
         lines.append("")
         lines.append(
-            f"production (scale 1.0): median est. error {100 * statistics.median(prod_err):.2f} %, "
-            f"worst {100 * max(prod_err):.2f} % over {len(prod_err)} cases"
+            f"{args.base} (scale 1.0): median est. error "
+            f"{100 * statistics.median(prod_err):.2f} %, worst {100 * max(prod_err):.2f} % "
+            f"over {len(prod_err)} cases"
         )
     (args.out / "summary.md").write_text("\n".join(lines) + "\n")
     print("\n".join(lines))

@@ -193,6 +193,33 @@ def test_settings_of_a_dataset_cannot_change(local_sweep):
         Sweep(out, GOOD, resolution="production", clearance=CLEARANCE, progress=False).run()
 
 
+def test_a_manifest_written_before_new_mesh_fields_still_matches(tmp_path, caplog):
+    # data/sweeps/*/sweep.json predate MeshParams.algorithm2d / lc_integration_precision; their
+    # settings meant the defaults, so resuming them must not warn of changed mesh settings
+    import dataclasses
+    import logging
+
+    from dragnet.unitcells import RESOLUTIONS
+
+    out = tmp_path / "old"
+    out.mkdir()
+    mp = dataclasses.asdict(RESOLUTIONS["production"])
+    old_mp = {k: v for k, v in mp.items() if k not in ("algorithm2d", "lc_integration_precision")}
+    man = {"resolution": "production", "clearance": CLEARANCE, "mode": "cell", "stokes": {}}
+    (out / "sweep.json").write_text(json.dumps(dict(man, mesh_params=old_mp)))
+    with caplog.at_level(logging.WARNING, logger="dragnet.dataset"):
+        Sweep(
+            out, [], resolution="production", clearance=CLEARANCE, progress=False
+        )._check_manifest()
+    assert "changed" not in caplog.text
+    (out / "sweep.json").write_text(json.dumps(dict(man, mesh_params=dict(old_mp, gap_n=0.5))))
+    with caplog.at_level(logging.WARNING, logger="dragnet.dataset"):
+        Sweep(
+            out, [], resolution="production", clearance=CLEARANCE, progress=False
+        )._check_manifest()
+    assert "mesh settings of resolution 'production' changed" in caplog.text
+
+
 def test_cli_case_sources_and_bad_input(tmp_path):
     r = run_cli("--grid", "BCC", "--limit", "0", "--out", tmp_path / "g", "--json")
     assert r.returncode == 0, r.stderr

@@ -144,3 +144,29 @@ def test_write_xdmf_and_msh(meshes, tmp_path):
     vol = _integrate(mesh, ufl.dx(domain=mesh))
     assert vol == pytest.approx(_integrate(cm.mesh, ufl.dx(domain=cm.mesh)), rel=1e-9)
     assert math.isfinite(vol)
+
+
+def test_mesh_params_reject_an_unknown_2d_algorithm_and_a_bad_precision():
+    with pytest.raises(ValueError, match=r"algorithm2d=3 must be one of \[1, 2, 5, 6, 7, 8\]"):
+        MeshParams(algorithm2d=3)
+    for bad in (0.0, 1.0, float("nan")):
+        with pytest.raises(ValueError, match="lc_integration_precision=.* must be in"):
+            MeshParams(lc_integration_precision=bad)
+    # the defaults are gmsh's own settings before these fields existed: older records'
+    # mesh_params (without them) describe the same meshes
+    mp = MeshParams()
+    assert (mp.algorithm2d, mp.lc_integration_precision) == (6, 1e-9)
+
+
+def test_fast_resolution_meshes_the_cell_with_fewer_cells_and_the_right_volume():
+    from dragnet.unitcells import RESOLUTIONS, mesh_cell
+
+    dia, pos = CASES["BCC"]
+    cell = UnitCell.from_params("BCC", d=dia, center=pos)
+    fast = mesh_cell(cell, RESOLUTIONS["fast"].refined(1.6))
+    prod = mesh_cell(cell, RESOLUTIONS["production"].refined(1.6))
+    assert fast.stats.n_cells < prod.stats.n_cells
+    ref = cell.porosity() * cell.L**3
+    for cm in (fast, prod):
+        assert cm.stats.fluid_volume == pytest.approx(ref, rel=2e-3)
+        assert cm.stats.quality_min > 0

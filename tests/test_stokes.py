@@ -158,6 +158,25 @@ def test_out_of_core_direct_solve_gives_the_in_core_forces(coarse_results, tmp_p
     assert os.environ["MUMPS_OOC_PREFIX"] == "mine-"
 
 
+@pytest.mark.parametrize("out_of_core_dofs", [0, 10**9])
+def test_direct_solver_options_reach_mumps_in_and_out_of_core(coarse_results, out_of_core_dofs):
+    # -dragnet_direct_mat_mumps_icntl_23 1 caps MUMPS's working memory at 1 MB: the
+    # factorisation must fail, whether the factors stay in memory or go to disk (the option
+    # prefix was once set after the out-of-core factor matrix existed, and was then ignored)
+    from petsc4py import PETSc
+
+    cm, _ = coarse_results["BCC"]
+    opts = PETSc.Options()
+    opts.setValue("dragnet_direct_mat_mumps_icntl_23", 1)
+    try:  # PETSc's error, or the solver's RuntimeError on MUMPS's failed factorisation
+        with pytest.raises((PETSc.Error, RuntimeError)):
+            solve_mesh(cm, StokesParams(solver="direct", out_of_core_dofs=out_of_core_dofs))
+    finally:
+        opts.delValue("dragnet_direct_mat_mumps_icntl_23")
+    res = solve_mesh(cm, StokesParams(solver="direct", out_of_core_dofs=out_of_core_dofs))
+    assert res.solver.residual < 1e-12
+
+
 def test_richardson_recovers_known_order():
     f = [1 + 0.3 * h**2 for h in (1.0, 1 / 1.3, 1 / 1.69)]
     p, finf, assumed = richardson(*f, 1.3)

@@ -138,7 +138,12 @@ _COLUMNS = (
         "boundary conditions: `cell` (pressure inlet/outlet, symmetric "
         "lateral faces) or `periodic`",
     ),
-    Column("resolution", "str", "", "named mesh resolution (coarse, production, fine)"),
+    Column(
+        "resolution",
+        "str",
+        "",
+        "named mesh resolution (coarse, production, fine, fast; custom otherwise)",
+    ),
     Column(
         "clearance",
         "float",

@@ -412,12 +412,13 @@ class Sweep:
                     f"{diff}; use another --out"
                 )
             mp = mesh_params_dict(self.resolution)
-            if old.get("mesh_params") not in (None, mp):
+            theirs_mp = _with_defaults(old.get("mesh_params"))
+            if theirs_mp is not None and theirs_mp != mp:
                 log.warning(
                     "the mesh settings of resolution %r changed since the dataset was "
                     "started: %s -> %s",
                     mine["resolution"],
-                    old.get("mesh_params"),
+                    theirs_mp,
                     mp,
                 )
             return
@@ -658,3 +659,24 @@ class Sweep:
             log.removeHandler(handler)
             handler.close()
             log.setLevel(old_level)
+
+
+def _with_defaults(mesh_params):
+    """A stored ``mesh_params`` dict completed with the defaults of fields added since.
+
+    Settings written before a :class:`MeshParams` field existed meant its default (the
+    behaviour of then), so they compare equal to the same settings written now.
+    """
+    import dataclasses
+
+    from dragnet.unitcells import MeshParams
+
+    if not isinstance(mesh_params, dict):
+        return mesh_params
+    known = {f.name for f in dataclasses.fields(MeshParams)}
+    try:
+        return dataclasses.asdict(
+            MeshParams(**{k: v for k, v in mesh_params.items() if k in known})
+        )
+    except (TypeError, ValueError):
+        return mesh_params

@@ -543,14 +543,19 @@ def _solve_linear(a_form, L_form, a_ufl, bcs, V, Q, mu, dx, kind, params, mpcs):
         # the block system is symmetric (BCs are applied symmetrically by lifting), so MUMPS
         # can factor it as LDL^T (sym=2); options prefix dragnet_direct_ for tuning
         A.setOption(PETSc.Mat.Option.SYMMETRIC, True)
+        ksp.setOptionsPrefix("dragnet_direct_")
         pc.setType("cholesky")
         pc.setFactorSolverType("mumps")
         ooc = A.getSize()[0] > params.out_of_core_dofs
         if ooc:  # factors on disk: they are most of a direct solve's memory
             _mumps_out_of_core_env()
             pc.setFactorSetUpSolverType()
-            pc.getFactorMatrix().setMumpsIcntl(22, 1)
-        ksp.setOptionsPrefix("dragnet_direct_")
+            F = pc.getFactorMatrix()
+            # a factor made here has no prefix (one made in the solve takes the PC's): without
+            # it the user's -dragnet_direct_mat_mumps_* options would not reach MUMPS
+            F.setOptionsPrefix(ksp.getOptionsPrefix())
+            F.setMumpsIcntl(22, 1)
+            del F  # a live reference would keep the factors (and their files) after reset()
         ksp.setFromOptions()
         ksp.solve(b, x)
         its, desc = 1, "preonly+ldlt(mumps,ooc)" if ooc else "preonly+ldlt(mumps)"

@@ -31,6 +31,10 @@ __all__ = [
 log = logging.getLogger(__name__)
 
 
+#: gmsh 2-D algorithms: MeshAdapt, Automatic, Delaunay, Frontal-Delaunay, BAMG, DelQuad
+_ALGORITHMS_2D = (1, 2, 5, 6, 7, 8)
+
+
 @dataclass(frozen=True)
 class MeshParams:
     """Mesh-size settings. Lengths relative to L unless stated; ``scale`` multiplies all sizes.
@@ -61,6 +65,13 @@ class MeshParams:
         not reproducible run to run). Delaunay is tried when another one fails.
     threads : int
         gmsh threads. 1 (default) makes meshes reproducible.
+    algorithm2d : int
+        gmsh 2-D algorithm (6 = Frontal-Delaunay, 5 = Delaunay: cheaper, slightly fewer
+        surface triangles).
+    lc_integration_precision : float
+        gmsh ``Mesh.LcIntegrationPrecision``: relative accuracy of the integral of the size
+        field along the curves that places the 1-D nodes (gmsh's default 1e-9 spends ~2 s per
+        cell on the analytic field; 1e-3 moves the nodes by far less than an element).
     """
 
     order: int = 2
@@ -74,6 +85,8 @@ class MeshParams:
     scale: float = 1.0
     algorithm3d: int = 1
     threads: int = 1
+    algorithm2d: int = 6
+    lc_integration_precision: float = 1e-9
 
     def __post_init__(self):
         if self.order not in (1, 2):
@@ -93,6 +106,13 @@ class MeshParams:
                 raise ValueError(f"{name}={v!r} must be a finite number > 0")
         if self.threads < 1:
             raise ValueError(f"threads={self.threads!r} must be >= 1")
+        if self.algorithm2d not in _ALGORITHMS_2D:
+            raise ValueError(
+                f"algorithm2d={self.algorithm2d!r} must be one of {sorted(_ALGORITHMS_2D)}"
+            )
+        v = self.lc_integration_precision
+        if not (isinstance(v, int | float) and math.isfinite(v) and 0 < v < 1):
+            raise ValueError(f"lc_integration_precision={v!r} must be in (0, 1)")
 
     def refined(self, factor: float) -> MeshParams:
         """The same settings with every size multiplied by ``factor``."""
@@ -101,12 +121,28 @@ class MeshParams:
 
 #: Named resolutions. ``production`` was chosen with ``benchmarks/convergence_study.py``
 #: (results in ``benchmarks/results/convergence/summary.md``): a skeleton meshed coarsely
-#: (its near-contact fluid is almost stagnant) and a fine small sphere.
+#: (its near-contact fluid is almost stagnant) and a fine small sphere; the committed datasets
+#: were computed with it. ``fast`` (``benchmarks/results/convergence-fast/summary.md``):
+#: finer skeleton surfaces (the pore throats set the flow around the small sphere), coarser
+#: grading away from the spheres and across the near-contact gaps, cheaper 1-D and 2-D
+#: meshing; about half the time per case, but an estimated worst-case error of 3.1 %
+#: (production: 2.1 %).
 _PRODUCTION = MeshParams(h_bulk=0.15, h_large=0.08, gap_n=0.7, h_min=0.01, small_n=8.0, growth=0.25)
+_FAST = MeshParams(
+    h_bulk=0.15,
+    h_large=0.06,
+    gap_n=0.5,
+    h_min=0.01,
+    small_n=8.0,
+    growth=0.35,
+    algorithm2d=5,
+    lc_integration_precision=1e-3,
+)
 RESOLUTIONS = {
     "coarse": _PRODUCTION.refined(1.6),
     "production": _PRODUCTION,
     "fine": _PRODUCTION.refined(0.6),
+    "fast": _FAST,
 }
 
 
@@ -405,7 +441,8 @@ def generate_mesh(model, cell: UnitCell, mp: MeshParams | None = None) -> MeshSt
         ("Mesh.MeshSizeExtendFromBoundary", 0),
         ("Mesh.MeshSizeFromPoints", 0),
         ("Mesh.MeshSizeFromCurvature", 0),
-        ("Mesh.Algorithm", 6),
+        ("Mesh.Algorithm", mp.algorithm2d),
+        ("Mesh.LcIntegrationPrecision", mp.lc_integration_precision),
         ("Mesh.Algorithm3D", mp.algorithm3d),
         ("Mesh.Optimize", 1),
         ("Mesh.HighOrderOptimize", 0),
