@@ -6,8 +6,15 @@ solves skeleton cells (no small sphere) at the production settings scaled by ``-
 (every size × scale) and prints dofs, the surface balance error, the permeability and the
 solve time, so that the mesh a 0.5 % surface balance would need can be read off.
 
+``--split`` also prints where the surface integral changes under refinement (so where its
+error is): the y-traction summed over all sphere surfaces (as a fraction of ΔP·L², before the
+cut-sphere correction), split into its pressure and viscous parts, each near a contact
+(within ``--near`` × R of a contact point) and elsewhere.
+
     OMP_NUM_THREADS=1 .venv/bin/python benchmarks/surface_balance.py \
         [--scales 1.0 0.7 0.5] [--out benchmarks/results/surface_balance.txt]
+    OMP_NUM_THREADS=1 .venv/bin/python benchmarks/surface_balance.py --split --scales 1.0 0.7 \
+        --cases "SC touching" "FCC touching" --out benchmarks/results/surface_balance_split.txt
 """
 
 from __future__ import annotations
@@ -16,6 +23,7 @@ import argparse
 import datetime
 import os
 import platform
+import shlex
 import sys
 from dataclasses import replace
 from pathlib import Path
@@ -37,6 +45,9 @@ def main(argv=None) -> int:
     ap.add_argument("--scales", type=float, nargs="+", default=[1.0, 0.7, 0.5])
     ap.add_argument("--max-dofs", type=int, default=600_000, help="skip larger problems")
     ap.add_argument("--out", type=Path, help="also write the table here")
+    ap.add_argument("--cases", nargs="+", help="labels of CASES to run (default: all)")
+    ap.add_argument("--split", action="store_true", help="pressure/viscous, near/far split")
+    ap.add_argument("--near", type=float, default=0.3, help="near-contact radius / R")
     args = ap.parse_args(argv)
 
     from dragnet.stokes import StokesParams, solve_mesh
@@ -44,8 +55,8 @@ def main(argv=None) -> int:
 
     base = RESOLUTIONS["production"]
     lines = [
-        f"# OMP_NUM_THREADS=1 .venv/bin/python benchmarks/surface_balance.py --scales "
-        f"{' '.join(map(str, args.scales))}",
+        "# OMP_NUM_THREADS=1 .venv/bin/python benchmarks/surface_balance.py "
+        + " ".join(shlex.quote(a) for a in (sys.argv[1:] if argv is None else argv)),
         f"# {datetime.date.today()}, {platform.platform()}, load average "
         f"{os.getloadavg()[0]:.1f} (timings are not the point here)",
         f"{'case':34s} {'scale':>5s} {'dofs':>8s} {'surface bal.':>12s} {'variational':>11s} "
@@ -53,6 +64,8 @@ def main(argv=None) -> int:
     ]
     print("\n".join(lines), flush=True)
     for label, packing, radius in CASES:
+        if args.cases and label not in args.cases:
+            continue
         kw = {} if radius is None else {"skeleton_radius": radius}
         cell = UnitCell.from_params(packing, **kw)
         for s in args.scales:
@@ -61,12 +74,16 @@ def main(argv=None) -> int:
             if 6 * cm.stats.n_cells > args.max_dofs:  # P2/P1 on these meshes: ~6 dofs/cell
                 print(f"{label:34s} {s:5.2f} skipped: {cm.stats.n_cells} cells", flush=True)
                 break
-            res = solve_mesh(cm, StokesParams(solver="auto"))
+            sp = StokesParams(solver="auto")
+            res = solve_mesh(cm, sp, keep_fields=args.split)
             line = (
                 f"{label:34s} {s:5.2f} {res.n_dofs:8d} {100 * res.balance_error:11.2f}% "
                 f"{res.balance_error_variational:11.1e} {res.permeability:15.5e} "
                 f"{res.timings.total:7.1f}"
             )
+            if args.split:
+                parts = _split(cm, res, sp, args.near)
+                line += "\n" + " " * 4 + "  ".join(f"{k} {v:+.5f}" for k, v in parts.items())
             print(line, flush=True)
             lines.append(line)
             if args.out:  # rewritten after every row: an interrupted run keeps its rows
@@ -74,6 +91,51 @@ def main(argv=None) -> int:
                 tmp.write_text("\n".join(lines) + "\n")
                 os.replace(tmp, args.out)
     return 0
+
+
+def _split(cm, res, sp, near: float) -> dict:
+    """Σ over the spheres of ∫ (σ n_s)_y / (ΔP L²): pressure/viscous × near-contact/elsewhere."""
+    import itertools
+
+    import numpy as np
+    import ufl
+    from dolfinx import fem
+
+    from dragnet.stokes._conventions import traction_on_solid
+
+    cell, msh = cm.cell, cm.mesh
+    R = cell.large[0].radius
+    centres = [c for _, c in cell._lattice(R)]
+    contacts = [
+        0.5 * (a + b)
+        for a, b in itertools.combinations(centres, 2)
+        if abs(np.linalg.norm(a - b) - 2 * R) < 1e-9 * R
+        and np.all(0.5 * (a + b) > -near * R)
+        and np.all(0.5 * (a + b) < cell.L + near * R)
+    ]
+    uh, ph = res.fields
+    n = ufl.FacetNormal(msh)
+    t_y = traction_on_solid(uh, ph, fem.Constant(msh, sp.mu), n)[1]
+    t_p = ph * n[1]  # pressure part of (σ n_s)_y = (p n_f)_y
+    x = ufl.SpatialCoordinate(msh)
+    w = fem.Constant(msh, 0.0)  # indicator of the near-contact zone
+    for c in contacts:
+        d2 = sum((x[k] - c[k]) ** 2 for k in range(3))
+        w = ufl.max_value(w, ufl.conditional(ufl.lt(d2, (near * R) ** 2), 1.0, 0.0))
+    ds = ufl.Measure("ds", domain=msh, subdomain_data=cm.facet_tags)
+    tot = sp.dp * cell.L**2
+
+    def integral(e):
+        forms = [fem.form(e * ds(tag)) for tag in cm.tags.spheres.values()]
+        return msh.comm.allreduce(sum(fem.assemble_scalar(f) for f in forms)) / tot
+
+    return {
+        "pressure near": integral(t_p * w),
+        "pressure far": integral(t_p * (1 - w)),
+        "viscous near": integral((t_y - t_p) * w),
+        "viscous far": integral((t_y - t_p) * (1 - w)),
+        "sum": integral(t_y),
+    }
 
 
 if __name__ == "__main__":
