@@ -170,3 +170,35 @@ def test_fast_resolution_meshes_the_cell_with_fewer_cells_and_the_right_volume()
     for cm in (fast, prod):
         assert cm.stats.fluid_volume == pytest.approx(ref, rel=2e-3)
         assert cm.stats.quality_min > 0
+
+
+@pytest.mark.parametrize("order", [1, 2])
+def test_jacobian_determinants_match_gmsh(order):
+    # the inverted-cell check and MeshStats.fluid_volume use a numpy evaluation of det J;
+    # it must agree with gmsh's own getJacobians (and flag the same cells)
+    import gmsh
+
+    from dragnet.unitcells import RESOLUTIONS
+    from dragnet.unitcells._gmsh import _tet_dets, build, gmsh_session, set_size_field
+
+    dia, pos = CASES["FCC"]
+    cell = UnitCell.from_params("FCC", d=dia, center=pos)
+    with gmsh_session():
+        gmsh.model.add("jac")
+        build(gmsh.model, cell)
+        set_size_field(gmsh.model, cell, RESOLUTIONS["coarse"])
+        for k in ("MeshSizeExtendFromBoundary", "MeshSizeFromPoints", "MeshSizeFromCurvature"):
+            gmsh.option.setNumber(f"Mesh.{k}", 0)
+        gmsh.model.mesh.generate(3)
+        if order == 2:
+            gmsh.model.mesh.setOrder(2)
+        et = 11 if order == 2 else 4
+        pts, _ = gmsh.model.mesh.getIntegrationPoints(et, "Gauss6")
+        _, ref, _ = gmsh.model.mesh.getJacobians(et, pts)
+        mine = _tet_dets(gmsh.model, et, pts)
+    ref = np.asarray(ref).reshape(mine.shape)
+    scale = np.abs(ref).max(axis=1, keepdims=True)
+    assert np.max(np.abs(mine - ref) / scale) < 1e-10
+    assert np.array_equal(mine.min(axis=1) <= 0, ref.min(axis=1) <= 0)
+    if order == 2:  # curved cells exist, so the P2 branch ran
+        assert np.ptp(ref, axis=1).max() > 1e-6 * scale.max()

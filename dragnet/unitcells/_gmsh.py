@@ -488,15 +488,63 @@ def _inverted(model) -> dict[int, np.ndarray]:
 
     Sampled at a dense Gauss rule and the vertices (det J is a degree-3 polynomial).
     """
-    etypes, etags, _ = model.mesh.getElements(3)
+    etypes, _, _ = model.mesh.getElements(3)
     out = {}
-    for et, tags in zip(etypes, etags, strict=True):
+    for et in etypes:
         if et != 11:
             continue
         pts, _ = model.mesh.getIntegrationPoints(et, "Gauss6")
         pts = np.concatenate([np.asarray(pts), [0, 0, 0, 1, 0, 0, 0, 1, 0, 0, 0, 1]])
-        _, dets, _ = model.mesh.getJacobians(et, pts)
-        out[et] = np.flatnonzero(np.asarray(dets).reshape(len(tags), -1).min(axis=1) <= 0)
+        dets = _tet_dets(model, et, pts)
+        out[et] = np.flatnonzero(dets.min(axis=1) <= 0)
+    return out
+
+
+def _tet10_gradients(pts: np.ndarray) -> np.ndarray:
+    """(P, 10, 3) reference gradients of gmsh's 10-node tetrahedron at the points (P, 3)."""
+    lam = np.column_stack([1.0 - pts.sum(axis=1), pts])  # barycentric coordinates
+    dlam = np.array([[-1.0, -1.0, -1.0], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]])
+    g = np.empty((len(pts), 10, 3))
+    for i in range(4):  # vertices: λ(2λ − 1)
+        g[:, i] = (4.0 * lam[:, i] - 1.0)[:, None] * dlam[i]
+    for k, (a, b) in enumerate(_TET10_EDGES):  # edge nodes: 4 λ_a λ_b
+        g[:, 4 + k] = 4.0 * (lam[:, a, None] * dlam[b] + lam[:, b, None] * dlam[a])
+    return g
+
+
+def _det3(J: np.ndarray) -> np.ndarray:
+    return (
+        J[..., 0, 0] * (J[..., 1, 1] * J[..., 2, 2] - J[..., 1, 2] * J[..., 2, 1])
+        - J[..., 0, 1] * (J[..., 1, 0] * J[..., 2, 2] - J[..., 1, 2] * J[..., 2, 0])
+        + J[..., 0, 2] * (J[..., 1, 0] * J[..., 2, 1] - J[..., 1, 1] * J[..., 2, 0])
+    )
+
+
+def _tet_dets(model, et: int, pts) -> np.ndarray:
+    """Jacobian determinants (E, P) of the type-``et`` tetrahedra (4 or 11) at points ``pts``.
+
+    The same values as gmsh's ``getJacobians`` (to ~1e-12 relative) at a fraction of its cost
+    (it also returns the Jacobians and the points, ~10⁷ numbers on a production mesh): straight
+    elements get their constant det from the vertices, curved ones the P2 map's gradients.
+    """
+    etypes, _, enodes = model.mesh.getElements(3)
+    nodes = enodes[list(etypes).index(et)]
+    npe = 4 if et == 4 else 10
+    ntags, coords, _ = model.mesh.getNodes()
+    xyz = np.zeros((int(ntags.max()) + 1, 3))
+    xyz[ntags.astype(int)] = coords.reshape(-1, 3)
+    X = xyz[np.asarray(nodes).reshape(-1, npe).astype(int)]  # (E, npe, 3)
+    P = np.asarray(pts, dtype=np.float64).reshape(-1, 3)
+    e1, e2, e3 = (X[:, k] - X[:, 0] for k in (1, 2, 3))
+    out = np.repeat(np.einsum("ij,ij->i", e1, np.cross(e2, e3))[:, None], len(P), axis=1)
+    if npe == 10:
+        a, b = np.array(_TET10_EDGES).T
+        off = np.abs(X[:, 4:] - 0.5 * (X[:, a] + X[:, b])).max(axis=(1, 2))
+        curved = np.flatnonzero(off > 0.0)
+        g = _tet10_gradients(P)
+        for s in range(0, len(curved), 4096):  # (chunk, P, 3, 3) Jacobians at a time
+            c = curved[s : s + 4096]
+            out[c] = _det3(np.swapaxes(X[c], 1, 2)[:, None] @ g[None])
     return out
 
 
@@ -554,8 +602,7 @@ def _mesh_stats(model, cell, order, wall, n_straightened=0) -> MeshStats:
     vol = 0.0
     try:
         pts, w = model.mesh.getIntegrationPoints(et, "Gauss4")
-        _, dets, _ = model.mesh.getJacobians(et, pts)
-        vol = float(np.sum(np.asarray(dets).reshape(n_cells, -1) @ np.asarray(w)))
+        vol = float(np.sum(_tet_dets(model, et, pts) @ np.asarray(w)))
     except Exception:  # noqa: BLE001
         vol = float("nan")
     vols = model.getEntities(3)
