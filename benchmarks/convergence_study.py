@@ -21,6 +21,11 @@ from pathlib import Path
 from dragnet.stokes import StokesParams, convergence_study
 from dragnet.unitcells import RESOLUTIONS, UnitCell
 
+#: How the levels are made: ``MeshParams.scale`` multiplies the whole size field, the growth
+#: term included (geometrically similar meshes). Results stored without this key scaled the
+#: surface, gap and bulk sizes only (before 2026-12-14) and are not reused.
+REFINEMENT = "similar"
+
 # all three packings, smallest and largest diameters, constrictions and open pores
 CASES = [
     ("SC-open-dmin", "SC", 1e-4, (0.005, 0.005, 0.005)),
@@ -69,10 +74,11 @@ def main(argv=None):
         path = args.out / f"{name}.json"
         if path.exists():  # resumable, for the same base settings only
             rec = json.loads(path.read_text())
-            if rec.get("base") != dataclasses.asdict(base):
+            if rec.get("refinement") != REFINEMENT or rec.get("base") != dataclasses.asdict(base):
                 raise SystemExit(
-                    f"{path} was computed with other base settings ({rec.get('base')}), not "
-                    f"those of --base {args.base}; use another --out"
+                    f"{path} was computed with other base settings or refinement "
+                    f"({rec.get('base')}, {rec.get('refinement')}), not those of --base "
+                    f"{args.base}; use another --out"
                 )
             rows.append(rec)
             continue
@@ -101,6 +107,7 @@ def main(argv=None):
             "extrapolated": st.extrapolated,
             "levels": [dataclasses.asdict(lv) for lv in st.levels],
             "base": dataclasses.asdict(base),
+            "refinement": REFINEMENT,
             "wall_time_s": time.perf_counter() - t0,
         }
         tmp = path.with_suffix(".tmp")

@@ -59,7 +59,9 @@ class MeshParams:
     h_min : float
         Floor of the gap sizes / L.
     scale : float
-        Global factor on every size (refinement levels of a convergence study).
+        Global factor on the whole size field, the growth term included (``h + growth·dist``
+        becomes ``scale·(h + growth·dist)``): ``scale`` < 1 refines the mesh uniformly into a
+        geometrically similar one (the levels of a convergence study).
     algorithm3d : int
         gmsh 3-D algorithm (1 = Delaunay, reproducible single-threaded; 10 = HXT, faster but
         not reproducible run to run). Delaunay is tried when another one fails.
@@ -115,7 +117,7 @@ class MeshParams:
             raise ValueError(f"lc_integration_precision={v!r} must be in (0, 1)")
 
     def refined(self, factor: float) -> MeshParams:
-        """The same settings with every size multiplied by ``factor``."""
+        """The same settings with the whole size field multiplied by ``factor``."""
         return replace(self, scale=self.scale * factor)
 
 
@@ -372,7 +374,9 @@ def set_size_field(model, cell: UnitCell, mp: MeshParams) -> int:
     h_bulk, h_large = mp.h_bulk * L * s, mp.h_large * L * s
     h_small = min(cell.small.diameter / mp.small_n * s, h_large) if cell.small else h_large
     h_min = min(mp.h_min * L * s, h_small)
-    g = mp.growth
+    # the growth term is a size too: scaled with the rest, refined levels are geometrically
+    # similar (with it unscaled, the graded zones around the spheres barely refined)
+    g = mp.growth * s
     fl = model.mesh.field
     terms = []
     add = terms.append
