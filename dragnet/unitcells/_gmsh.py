@@ -124,11 +124,13 @@ class MeshParams:
 #: Named resolutions. ``production`` was chosen with ``benchmarks/convergence_study.py``
 #: (results in ``benchmarks/results/convergence/summary.md``): a skeleton meshed coarsely
 #: (its near-contact fluid is almost stagnant) and a fine small sphere; the committed datasets
-#: were computed with it. ``fast`` (``benchmarks/results/convergence-fast/summary.md``):
+#: were computed with it. ``fast``:
 #: finer skeleton surfaces (the pore throats set the flow around the small sphere), coarser
 #: grading away from the spheres and across the near-contact gaps, cheaper 1-D and 2-D
-#: meshing; about half the time per case, but an estimated worst-case error of 3.1 %
-#: (production: 2.1 %).
+#: meshing; about half the time per case and, by the geometrically similar convergence study
+#: (``convergence-similar/`` and ``convergence-fast-similar/``), smaller estimated errors than
+#: production on most cases (median 1.27 %, worst 5.16 %, both FCC-limited; production's
+#: worst is 8.2 %, FCC).
 _PRODUCTION = MeshParams(h_bulk=0.15, h_large=0.08, gap_n=0.7, h_min=0.01, small_n=8.0, growth=0.25)
 _FAST = MeshParams(
     h_bulk=0.15,
