@@ -202,3 +202,42 @@ def test_jacobian_determinants_match_gmsh(order):
     assert np.array_equal(mine.min(axis=1) <= 0, ref.min(axis=1) <= 0)
     if order == 2:  # curved cells exist, so the P2 branch ran
         assert np.ptp(ref, axis=1).max() > 1e-6 * scale.max()
+
+
+def test_packing_scale_validates_and_survives_json():
+    import dataclasses
+    import json
+
+    from dragnet.unitcells import RESOLUTIONS
+
+    mp = MeshParams(scale=1.5, packing_scale=[["FCC", 0.8]])  # as read back from a record
+    assert mp.packing_scale == (("FCC", 0.8),)
+    assert (mp.scale_for("FCC"), mp.scale_for("SC")) == (1.5 * 0.8, 1.5)
+    assert MeshParams(**json.loads(json.dumps(dataclasses.asdict(mp)))) == mp
+    for bad, match in (
+        ((("HCP", 0.8),), "must be SC, BCC or FCC"),
+        ((("SC", 0.0),), "factor a finite number > 0"),
+        ((("SC", 0.8), ("SC", 0.9)), "names a packing twice"),
+        (("SC",), "must be \\(packing, factor\\) pairs"),
+    ):
+        with pytest.raises(ValueError, match=match):
+            MeshParams(packing_scale=bad)
+    # "accurate" = "fast" at the 0.83x level of its convergence study on SC and FCC only
+    acc, fast = RESOLUTIONS["accurate"], RESOLUTIONS["fast"]
+    for p in ("SC", "FCC"):
+        assert acc.scale_for(p) == fast.refined(1 / 1.2).scale
+    assert acc.scale_for("BCC") == fast.scale
+
+
+def test_packing_scale_refines_the_mesh_of_its_packing_only():
+    from dragnet.unitcells import mesh_cell
+
+    dia, pos = CASES["BCC"]
+    cell = UnitCell.from_params("BCC", d=dia, center=pos)
+    by_packing = mesh_cell(cell, MeshParams(scale=2.0, packing_scale=(("BCC", 0.8),)))
+    direct = mesh_cell(cell, MeshParams(scale=1.6))
+    other = mesh_cell(cell, MeshParams(scale=2.0, packing_scale=(("FCC", 0.8),)))
+    plain = mesh_cell(cell, MeshParams(scale=2.0))
+    assert by_packing.stats.n_cells == direct.stats.n_cells > plain.stats.n_cells
+    assert by_packing.stats.fluid_volume == direct.stats.fluid_volume
+    assert other.stats.n_cells == plain.stats.n_cells

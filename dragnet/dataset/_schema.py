@@ -142,7 +142,7 @@ _COLUMNS = (
         "resolution",
         "str",
         "",
-        "named mesh resolution (coarse, production, fine, fast; custom otherwise)",
+        "named mesh resolution (coarse, production, fine, fast, accurate; custom otherwise)",
     ),
     Column(
         "clearance",

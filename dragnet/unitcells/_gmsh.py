@@ -74,6 +74,9 @@ class MeshParams:
         gmsh ``Mesh.LcIntegrationPrecision``: relative accuracy of the integral of the size
         field along the curves that places the 1-D nodes (gmsh's default 1e-9 spends ~2 s per
         cell on the analytic field; 1e-3 moves the nodes by far less than an element).
+    packing_scale : tuple of (str, float)
+        Extra factor on ``scale`` per packing, e.g. ``(("FCC", 0.8),)``: the packings converge
+        at different rates (FCC slowest). Empty (default): 1 for all.
     """
 
     order: int = 2
@@ -89,6 +92,7 @@ class MeshParams:
     threads: int = 1
     algorithm2d: int = 6
     lc_integration_precision: float = 1e-9
+    packing_scale: tuple = ()
 
     def __post_init__(self):
         if self.order not in (1, 2):
@@ -115,6 +119,26 @@ class MeshParams:
         v = self.lc_integration_precision
         if not (isinstance(v, int | float) and math.isfinite(v) and 0 < v < 1):
             raise ValueError(f"lc_integration_precision={v!r} must be in (0, 1)")
+        # (lists from JSON records become tuples: equal settings compare and hash equal)
+        try:
+            ps = tuple((str(k), float(f)) for k, f in self.packing_scale)
+        except (TypeError, ValueError):
+            raise ValueError(
+                f"packing_scale={self.packing_scale!r} must be (packing, factor) pairs"
+            ) from None
+        for k, f in ps:
+            if k not in ("SC", "BCC", "FCC") or not (math.isfinite(f) and f > 0):
+                raise ValueError(
+                    f"packing_scale entry ({k!r}, {f!r}): the packing must be SC, BCC or FCC "
+                    "and the factor a finite number > 0"
+                )
+        if len({k for k, _ in ps}) != len(ps):
+            raise ValueError(f"packing_scale={self.packing_scale!r} names a packing twice")
+        object.__setattr__(self, "packing_scale", ps)
+
+    def scale_for(self, packing: str) -> float:
+        """``scale`` times the ``packing_scale`` factor of ``packing``."""
+        return self.scale * dict(self.packing_scale).get(packing, 1.0)
 
     def refined(self, factor: float) -> MeshParams:
         """The same settings with the whole size field multiplied by ``factor``."""
@@ -142,11 +166,16 @@ _FAST = MeshParams(
     algorithm2d=5,
     lc_integration_precision=1e-3,
 )
+#: ``accurate``: ``fast`` refined to the 0.83× level of its similar convergence study on SC and
+#: FCC (same meshes), where that level's estimated errors meet 1 % median / 3 % worst (0.84 %,
+#: 2.40 %); about 1.5x the unknowns of ``fast`` on SC and FCC.
+_ACCURATE = replace(_FAST, packing_scale=(("SC", 1 / 1.2), ("FCC", 1 / 1.2)))
 RESOLUTIONS = {
     "coarse": _PRODUCTION.refined(1.6),
     "production": _PRODUCTION,
     "fine": _PRODUCTION.refined(0.6),
     "fast": _FAST,
+    "accurate": _ACCURATE,
 }
 
 
@@ -372,7 +401,7 @@ def set_size_field(model, cell: UnitCell, mp: MeshParams) -> int:
     one MathEval field per term (the same meshes, node for node), ~20 % less meshing time
     (gmsh's per-field overhead dominated the ~50 evaluations per size query).
     """
-    L, s = cell.L, mp.scale
+    L, s = cell.L, mp.scale_for(cell.packing)
     h_bulk, h_large = mp.h_bulk * L * s, mp.h_large * L * s
     h_small = min(cell.small.diameter / mp.small_n * s, h_large) if cell.small else h_large
     h_min = min(mp.h_min * L * s, h_small)
