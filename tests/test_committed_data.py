@@ -11,6 +11,18 @@ DATA = Path(__file__).resolve().parent.parent / "data"
 GRID = {c.case_id: c for c in grid_cases("all", clearance=2e-5)}
 
 
+def _assert_name_denotes(name, mesh_params):
+    import dataclasses
+    import json
+
+    from dragnet.dataset._sweep import _with_defaults
+    from dragnet.unitcells import RESOLUTIONS
+
+    assert name in RESOLUTIONS, f"resolution {name!r} of the data is not defined"
+    stored = _with_defaults(json.loads(mesh_params))
+    assert stored == dataclasses.asdict(RESOLUTIONS[name]), f"{name!r} now means other settings"
+
+
 def _rows(name):
     path = DATA / name
     assert path.is_file(), f"{path} is not committed"
@@ -28,9 +40,12 @@ def test_committed_dataset_rows(name):
     assert rows, f"{name} is empty"
     ids = [r["case_id"] for r in rows]
     assert len(set(ids)) == len(ids)
+    # one dataset, one mesh setting, still known by the name the rows carry
+    assert len({(r["resolution"], r["mesh_params"]) for r in rows}) == 1
+    _assert_name_denotes(rows[0]["resolution"], rows[0]["mesh_params"])
     for r in rows:
         assert r["status"] == "ok", (r["case_id"], r["error"])
-        assert r["resolution"] == "production" and r["mode"] == "cell"
+        assert r["mode"] == "cell"
         # the variational forces balance dP L^2 to solver tolerance plus the mismatch of the
         # meshed inlet and outlet sections (StokesResult.balance_error_faces, up to ~4e-5
         # where an edge on a cut circle was straightened; MUMPS solves exactly: residual
@@ -92,15 +107,21 @@ def test_datasets_are_complete():
 
 
 @pytest.mark.fem
-def test_production_mesh_reproduces_a_committed_record():
-    # the dataset is only consistent if every case is meshed alike: a change of the production
-    # mesh (settings or size field) must come with a recompute, not slip in unnoticed
+@pytest.mark.parametrize(
+    ("folder", "case_id"),
+    [
+        ("table51", "BCC-d0.0001000-x0.0010000-y0.0010000-z0.0050000"),
+        ("table51-v2", "FCC-d0.0002000-x0.0010000-y0.0010000-z0.0050000"),
+    ],
+)
+def test_the_mesh_of_a_committed_record_is_reproduced(folder, case_id):
+    # a dataset is only consistent if every case is meshed alike: a change of a named mesh
+    # setting (or of the size field) must come with a recompute, not slip in unnoticed
     import json
 
     from dragnet.unitcells import UnitCell, mesh_cell
 
-    case_id = "BCC-d0.0001000-x0.0010000-y0.0010000-z0.0050000"
-    path = DATA / "sweeps" / "table51" / "records" / f"{case_id}.json"
+    path = DATA / "sweeps" / folder / "records" / f"{case_id}.json"
     if not path.is_file():
         pytest.skip(f"{path} is not committed")
     rec = json.loads(path.read_text())
@@ -109,17 +130,42 @@ def test_production_mesh_reproduces_a_committed_record():
     made_with = json.loads(rec["versions"])["gmsh"]
     if gmsh.__version__ != made_with:  # another gmsh meshes differently (Debian 13: 4.13)
         pytest.skip(f"record meshed with gmsh {made_with}, this is gmsh {gmsh.__version__}")
+    _assert_name_denotes(rec["resolution"], rec["mesh_params"])
     case = GRID[case_id]
-    cm = mesh_cell(UnitCell(case.params(clearance=rec["clearance"])), "production")
-    assert cm.stats.n_cells == rec["n_cells"]
-    # (gmsh's volume against dolfinx's quadrature: equal to ~1e-11, a moved node changes it ~1e-6)
-    assert cm.stats.fluid_volume / rec["L"] ** 3 == pytest.approx(rec["porosity_mesh"], rel=1e-9)
+    cm = mesh_cell(UnitCell(case.params(clearance=rec["clearance"])), rec["resolution"])
+    # Bit-identical with the libraries that made the record (gmsh's volume against dolfinx's
+    # quadrature: equal to ~1e-11). Other builds of the same gmsh (OCCT, libm) move a few
+    # cells: on Debian 12 with glibc 2.36-9+deb12u14 the production-v1 BCC record's 22978
+    # cells became 22974 (volume -1.2e-7, drag +0.04 %), its production FCC record was
+    # reproduced exactly. A changed setting or size field moves percents of the cells.
+    assert cm.stats.n_cells == pytest.approx(rec["n_cells"], rel=1e-3)
+    assert cm.stats.fluid_volume / rec["L"] ** 3 == pytest.approx(rec["porosity_mesh"], rel=1e-6)
+
+
+def test_the_recomputed_records_use_the_current_production_setting():
+    # the recompute at the new production setting (data/sweeps/*-v2, resumable, partial until
+    # it completes): every record ok, one setting, the one "production" names now
+    from dragnet.dataset import scan_records
+
+    folders = sorted((DATA / "sweeps").glob("*-v2"))
+    if not folders:
+        pytest.skip("no recomputed dataset is committed")
+    for folder in folders:
+        good, bad = scan_records(folder)
+        assert not bad, bad
+        assert good, f"{folder} holds no records"
+        for rec in good.values():
+            assert rec["status"] == "ok", (rec["case_id"], rec["error"])
+            assert rec["resolution"] == "production", rec["case_id"]
+            assert rec["balance_error_variational"] < 1e-4, rec["case_id"]
+        _assert_name_denotes("production", next(iter(good.values()))["mesh_params"])
 
 
 @pytest.mark.xfail(
     strict=True,
-    reason="unmet target of the Stokes issue: the surface-integral balance of production solves "
-    "is 0.7-1.5 %, converging ~O(h) with the skeleton mesh (README, "
+    reason="unmet target of the Stokes issue: the surface-integral balance of the committed "
+    "(production-v1) solves is 0.7-1.5 % (production: 0.56-1.06 %), converging ~O(h) with the "
+    "skeleton mesh (README, "
     "benchmarks/results/surface_balance.txt); the variational forces balance to <= 4.1e-5",
 )
 def test_surface_integral_balance_meets_the_half_percent_target():

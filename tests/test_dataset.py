@@ -203,21 +203,61 @@ def test_a_manifest_written_before_new_mesh_fields_still_matches(tmp_path, caplo
 
     out = tmp_path / "old"
     out.mkdir()
-    mp = dataclasses.asdict(RESOLUTIONS["production"])
-    old_mp = {k: v for k, v in mp.items() if k not in ("algorithm2d", "lc_integration_precision")}
-    man = {"resolution": "production", "clearance": CLEARANCE, "mode": "cell", "stokes": {}}
+    mp = dataclasses.asdict(RESOLUTIONS["production-v1"])
+    new_fields = ("algorithm2d", "lc_integration_precision", "packing_scale")
+    old_mp = {k: v for k, v in mp.items() if k not in new_fields}
+    man = {"resolution": "production-v1", "clearance": CLEARANCE, "mode": "cell", "stokes": {}}
     (out / "sweep.json").write_text(json.dumps(dict(man, mesh_params=old_mp)))
     with caplog.at_level(logging.WARNING, logger="dragnet.dataset"):
         Sweep(
-            out, [], resolution="production", clearance=CLEARANCE, progress=False
+            out, [], resolution="production-v1", clearance=CLEARANCE, progress=False
         )._check_manifest()
     assert "changed" not in caplog.text
     (out / "sweep.json").write_text(json.dumps(dict(man, mesh_params=dict(old_mp, gap_n=0.5))))
     with caplog.at_level(logging.WARNING, logger="dragnet.dataset"):
         Sweep(
-            out, [], resolution="production", clearance=CLEARANCE, progress=False
+            out, [], resolution="production-v1", clearance=CLEARANCE, progress=False
         )._check_manifest()
-    assert "mesh settings of resolution 'production' changed" in caplog.text
+    assert "mesh settings of resolution 'production-v1' changed" in caplog.text
+
+
+def _fake_ok_record(cid, name, mp):
+    rec = {c: None for c in COLUMNS}
+    rec.update(case_id=cid, status="ok", resolution=name, mesh_params=json.dumps(mp), d=1e-3)
+    return rec
+
+
+def test_relabel_names_records_after_their_own_mesh_settings(tmp_path):
+    # "production" moved to finer settings: records computed with the first ones (stored
+    # without the newer MeshParams fields) become "production-v1", and records of the new
+    # settings made under their former name "accurate" become "production"
+    import dataclasses
+
+    from dragnet.dataset import relabel_resolutions
+    from dragnet.unitcells import RESOLUTIONS
+
+    v1 = dataclasses.asdict(RESOLUTIONS["production-v1"])
+    v1_old = {k: v for k, v in v1.items() if k not in ("algorithm2d", "packing_scale")}
+    v2 = dataclasses.asdict(RESOLUTIONS["production"])
+    old, new = tmp_path / "old", tmp_path / "new"
+    for out, name, mp in ((old, "production", v1_old), (new, "accurate", v2)):
+        for i in range(3):
+            write_record(out / "records", _fake_ok_record(f"X-{i}", name, mp))
+        man = {"resolution": name, "clearance": CLEARANCE, "mode": "cell", "stokes": {}}
+        (out / "sweep.json").write_text(json.dumps(dict(man, mesh_params=mp)))
+    (old / "records" / "X-9.json").write_text("{")  # an invalid file is left alone
+    assert relabel_resolutions(old) == {"relabelled": 3, "unchanged": 0, "invalid": 1}
+    assert relabel_resolutions(new)["relabelled"] == 3
+    for out, name in ((old, "production-v1"), (new, "production")):
+        recs = [read_record(p) for p in sorted((out / "records").glob("X-[0-2].json"))]
+        assert [r["resolution"] for r in recs] == [name] * 3  # checksums valid (read_record)
+        assert json.loads((out / "sweep.json").read_text())["resolution"] == name
+        assert relabel_resolutions(out)["unchanged"] == 3  # idempotent
+        # a resumed sweep with the new name accepts the folder
+        Sweep(out, [], resolution=name, clearance=CLEARANCE, progress=False)._check_manifest()
+    write_record(new / "records", _fake_ok_record("X-5", "production-v1", v1))
+    with pytest.raises(ValueError, match="mixes records of resolutions"):
+        relabel_resolutions(new)
 
 
 def test_cli_case_sources_and_bad_input(tmp_path):

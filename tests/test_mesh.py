@@ -164,7 +164,7 @@ def test_fast_resolution_meshes_the_cell_with_fewer_cells_and_the_right_volume()
     dia, pos = CASES["BCC"]
     cell = UnitCell.from_params("BCC", d=dia, center=pos)
     fast = mesh_cell(cell, RESOLUTIONS["fast"].refined(1.6))
-    prod = mesh_cell(cell, RESOLUTIONS["production"].refined(1.6))
+    prod = mesh_cell(cell, RESOLUTIONS["production-v1"].refined(1.6))
     assert fast.stats.n_cells < prod.stats.n_cells
     ref = cell.porosity() * cell.L**3
     for cm in (fast, prod):
@@ -222,8 +222,8 @@ def test_packing_scale_validates_and_survives_json():
     ):
         with pytest.raises(ValueError, match=match):
             MeshParams(packing_scale=bad)
-    # "accurate" = "fast" at the 0.83x level of its convergence study on SC and FCC only
-    acc, fast = RESOLUTIONS["accurate"], RESOLUTIONS["fast"]
+    # "production" = "fast" at the 0.83x level of its convergence study on SC and FCC only
+    acc, fast = RESOLUTIONS["production"], RESOLUTIONS["fast"]
     for p in ("SC", "FCC"):
         assert acc.scale_for(p) == fast.refined(1 / 1.2).scale
     assert acc.scale_for("BCC") == fast.scale

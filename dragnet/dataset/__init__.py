@@ -7,6 +7,7 @@
   ``OUT/records/<case_id>.json``; re-runs skip finished cases, a lock stops two sweeps writing
   one folder, a killed sweep loses only the cases in flight. Local process pool or MPI pool.
 - :func:`consolidate`: every valid record -> one CSV sorted by case_id.
+- :func:`relabel_resolutions`: a folder's records named after their own mesh settings.
 
 Importing this package is cheap (not even numpy): the names are loaded from the private modules
 on first use, so that a worker process can set its thread counts before numpy, PETSc and gmsh
@@ -24,7 +25,15 @@ if TYPE_CHECKING:  # pragma: no cover - for linters and type checkers
     from ._consolidate import Consolidation, consolidate, read_dataset_csv
     from ._record import RecordError, read_record, record_checksum, run_case, write_record
     from ._schema import COLUMNS, RECORD_VERSION, SCHEMA, Column, schema_markdown
-    from ._sweep import EXECUTORS, Sweep, SweepLocked, SweepSummary, scan_records, sweep_lock
+    from ._sweep import (
+        EXECUTORS,
+        Sweep,
+        SweepLocked,
+        SweepSummary,
+        relabel_resolutions,
+        scan_records,
+        sweep_lock,
+    )
 
 __all__ = [
     "COLUMNS",
@@ -44,6 +53,7 @@ __all__ = [
     "read_dataset_csv",
     "read_record",
     "record_checksum",
+    "relabel_resolutions",
     "run_case",
     "scan_records",
     "schema_markdown",
@@ -66,7 +76,15 @@ _WHERE = {
         ("COLUMNS", "RECORD_VERSION", "SCHEMA", "Column", "schema_markdown"), "_schema"
     ),
     **dict.fromkeys(
-        ("EXECUTORS", "Sweep", "SweepLocked", "SweepSummary", "scan_records", "sweep_lock"),
+        (
+            "EXECUTORS",
+            "Sweep",
+            "SweepLocked",
+            "SweepSummary",
+            "relabel_resolutions",
+            "scan_records",
+            "sweep_lock",
+        ),
         "_sweep",
     ),
 }

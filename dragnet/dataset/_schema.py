@@ -142,7 +142,7 @@ _COLUMNS = (
         "resolution",
         "str",
         "",
-        "named mesh resolution (coarse, production, fine, fast, accurate; custom otherwise)",
+        "named mesh resolution (coarse, production, fine, fast, production-v1; custom otherwise)",
     ),
     Column(
         "clearance",

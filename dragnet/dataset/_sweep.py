@@ -680,3 +680,62 @@ def _with_defaults(mesh_params):
         )
     except (TypeError, ValueError):
         return mesh_params
+
+
+def _name_of(mesh_params) -> str:
+    """The :data:`RESOLUTIONS` name of stored mesh settings (dict or JSON text), else custom."""
+    if isinstance(mesh_params, str):
+        mesh_params = json.loads(mesh_params)
+    full = _with_defaults(mesh_params)
+    try:
+        return _resolution_name(MeshParams(**full))
+    except (TypeError, ValueError):
+        return "custom"
+
+
+def relabel_resolutions(out_dir: str | os.PathLike) -> dict[str, int]:
+    """Give every record of a dataset folder the resolution name of its own mesh settings.
+
+    Names of :data:`dragnet.unitcells.RESOLUTIONS` may move to other settings (the first
+    production setting is ``production-v1`` since ``production`` names a finer one); a record
+    keeps the ``mesh_params`` it was computed with, so its name follows from them. Rewrites the
+    records whose name differs (atomically, fresh checksum) and the manifest, under the
+    folder's lock; idempotent.
+
+    Returns
+    -------
+    dict
+        ``{"relabelled": n, "unchanged": n, "invalid": n}`` (invalid files are left alone).
+
+    Raises
+    ------
+    SweepLocked
+        When a sweep is writing the folder.
+    ValueError
+        When the folder's records were computed with different mesh settings.
+    """
+    out_dir = Path(out_dir)
+    counts = {"relabelled": 0, "unchanged": 0, "invalid": 0}
+    with sweep_lock(out_dir):
+        good, bad = scan_records(out_dir)
+        counts["invalid"] = len(bad)
+        names = {cid: _name_of(rec.get("mesh_params")) for cid, rec in good.items()}
+        path = out_dir / MANIFEST_NAME
+        man = json.loads(path.read_text()) if path.exists() else None
+        folder = {names[c] for c in names} | (
+            {_name_of(man["mesh_params"])} if man and man.get("mesh_params") else set()
+        )
+        if len(folder) > 1:
+            raise ValueError(f"{out_dir} mixes records of resolutions {sorted(folder)}")
+        for cid, rec in good.items():
+            if rec.get("resolution") == names[cid]:
+                counts["unchanged"] += 1
+                continue
+            write_record(out_dir / RECORDS_DIR, dict(rec, resolution=names[cid]))
+            counts["relabelled"] += 1
+        if man is not None and folder and man.get("resolution") != next(iter(folder)):
+            man["resolution"] = next(iter(folder))
+            text = json.dumps(man, indent=1, sort_keys=True) + "\n"
+            atomic_write_bytes(path, text.encode())
+    log.info("%s: %s", out_dir, counts)
+    return counts

@@ -145,17 +145,20 @@ class MeshParams:
         return replace(self, scale=self.scale * factor)
 
 
-#: Named resolutions. ``production`` was chosen with ``benchmarks/convergence_study.py``
-#: (results in ``benchmarks/results/convergence/summary.md``): a skeleton meshed coarsely
-#: (its near-contact fluid is almost stagnant) and a fine small sphere; the committed datasets
-#: were computed with it. ``fast``:
-#: finer skeleton surfaces (the pore throats set the flow around the small sphere), coarser
-#: grading away from the spheres and across the near-contact gaps, cheaper 1-D and 2-D
-#: meshing; about half the time per case and, by the geometrically similar convergence study
-#: (``convergence-similar/`` and ``convergence-fast-similar/``), smaller estimated errors than
-#: production on most cases (median 1.27 %, worst 5.16 %, both FCC-limited; production's
-#: worst is 8.2 %, FCC).
-_PRODUCTION = MeshParams(h_bulk=0.15, h_large=0.08, gap_n=0.7, h_min=0.01, small_n=8.0, growth=0.25)
+#: Named resolutions, all chosen with ``benchmarks/convergence_study.py`` (geometrically similar
+#: levels; ``benchmarks/results/convergence-similar/`` and ``convergence-fast-similar/``).
+#: ``production-v1``: the first production setting (a coarse skeleton, a fine small sphere;
+#: median estimated error of the small-sphere drag 2.0 %, worst 8.2 %, FCC); the datasets of
+#: sessions 1-6 were computed with it (``data/sweeps/table51``, ``random_holdout``,
+#: ``random_select``), and ``coarse``/``fine`` are it scaled by 1.6/0.6 (the test meshes).
+#: ``fast``: finer skeleton surfaces (the pore throats set the flow around the small sphere),
+#: coarser grading away from the spheres and across the near-contact gaps, cheaper 1-D and
+#: 2-D meshing (median 1.27 %, worst 5.16 %, FCC). ``production``: ``fast`` refined by 1/1.2
+#: on SC and FCC, i.e. that study's 0.83x level there and its 1x level on BCC, where the
+#: estimated errors meet 1 % median / 3 % worst (0.84 %, 2.40 %).
+_PRODUCTION_V1 = MeshParams(
+    h_bulk=0.15, h_large=0.08, gap_n=0.7, h_min=0.01, small_n=8.0, growth=0.25
+)
 _FAST = MeshParams(
     h_bulk=0.15,
     h_large=0.06,
@@ -166,16 +169,13 @@ _FAST = MeshParams(
     algorithm2d=5,
     lc_integration_precision=1e-3,
 )
-#: ``accurate``: ``fast`` refined to the 0.83× level of its similar convergence study on SC and
-#: FCC (same meshes), where that level's estimated errors meet 1 % median / 3 % worst (0.84 %,
-#: 2.40 %); about 1.5x the unknowns of ``fast`` on SC and FCC.
-_ACCURATE = replace(_FAST, packing_scale=(("SC", 1 / 1.2), ("FCC", 1 / 1.2)))
+_PRODUCTION = replace(_FAST, packing_scale=(("SC", 1 / 1.2), ("FCC", 1 / 1.2)))
 RESOLUTIONS = {
-    "coarse": _PRODUCTION.refined(1.6),
+    "coarse": _PRODUCTION_V1.refined(1.6),
     "production": _PRODUCTION,
-    "fine": _PRODUCTION.refined(0.6),
+    "fine": _PRODUCTION_V1.refined(0.6),
     "fast": _FAST,
-    "accurate": _ACCURATE,
+    "production-v1": _PRODUCTION_V1,
 }
 
 
