@@ -246,13 +246,16 @@ def test_relabel_names_records_after_their_own_mesh_settings(tmp_path):
         man = {"resolution": name, "clearance": CLEARANCE, "mode": "cell", "stokes": {}}
         (out / "sweep.json").write_text(json.dumps(dict(man, mesh_params=mp)))
     (old / "records" / "X-9.json").write_text("{")  # an invalid file is left alone
-    assert relabel_resolutions(old) == {"relabelled": 3, "unchanged": 0, "invalid": 1}
+    failed = dict(_fake_ok_record("X-3", "production", None), status="failed", mesh_params=None)
+    write_record(old / "records", failed)  # no mesh settings: takes the folder's name
+    assert relabel_resolutions(old) == {"relabelled": 4, "unchanged": 0, "invalid": 1}
+    assert read_record(old / "records" / "X-3.json")["resolution"] == "production-v1"
     assert relabel_resolutions(new)["relabelled"] == 3
     for out, name in ((old, "production-v1"), (new, "production")):
         recs = [read_record(p) for p in sorted((out / "records").glob("X-[0-2].json"))]
         assert [r["resolution"] for r in recs] == [name] * 3  # checksums valid (read_record)
         assert json.loads((out / "sweep.json").read_text())["resolution"] == name
-        assert relabel_resolutions(out)["unchanged"] == 3  # idempotent
+        assert relabel_resolutions(out)["relabelled"] == 0  # idempotent
         # a resumed sweep with the new name accepts the folder
         Sweep(out, [], resolution=name, clearance=CLEARANCE, progress=False)._check_manifest()
     write_record(new / "records", _fake_ok_record("X-5", "production-v1", v1))

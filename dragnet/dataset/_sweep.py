@@ -719,15 +719,19 @@ def relabel_resolutions(out_dir: str | os.PathLike) -> dict[str, int]:
     with sweep_lock(out_dir):
         good, bad = scan_records(out_dir)
         counts["invalid"] = len(bad)
-        names = {cid: _name_of(rec.get("mesh_params")) for cid, rec in good.items()}
+        # failed records store no mesh settings: they take the folder's name
+        names = {
+            cid: _name_of(rec["mesh_params"]) for cid, rec in good.items() if rec.get("mesh_params")
+        }
         path = out_dir / MANIFEST_NAME
         man = json.loads(path.read_text()) if path.exists() else None
-        folder = {names[c] for c in names} | (
+        folder = set(names.values()) | (
             {_name_of(man["mesh_params"])} if man and man.get("mesh_params") else set()
         )
         if len(folder) > 1:
             raise ValueError(f"{out_dir} mixes records of resolutions {sorted(folder)}")
         for cid, rec in good.items():
+            names.setdefault(cid, next(iter(folder), rec.get("resolution")))
             if rec.get("resolution") == names[cid]:
                 counts["unchanged"] += 1
                 continue
