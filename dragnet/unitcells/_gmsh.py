@@ -154,8 +154,9 @@ class MeshParams:
 #: ``fast``: finer skeleton surfaces (the pore throats set the flow around the small sphere),
 #: coarser grading away from the spheres and across the near-contact gaps, cheaper 1-D and
 #: 2-D meshing (median 1.27 %, worst 5.16 %, FCC). ``production``: ``fast`` refined by 1/1.2
-#: on SC and FCC, i.e. that study's 0.83x level there and its 1x level on BCC, where the
-#: estimated errors meet 1 % median / 3 % worst (0.84 %, 2.40 %).
+#: on SC and FCC (that study's 0.83x level there, 1x on BCC: 0.84 % median, 2.40 % worst);
+#: its own study (``convergence-production/``): median 0.87 %, SC and BCC <= 1.33 %, FCC
+#: 3.0-4.9 % (FCC drags still rising 0.5-1 % per 1.2x refinement).
 _PRODUCTION_V1 = MeshParams(
     h_bulk=0.15, h_large=0.08, gap_n=0.7, h_min=0.01, small_n=8.0, growth=0.25
 )
