@@ -12,15 +12,11 @@ GRID = {c.case_id: c for c in grid_cases("all", clearance=2e-5)}
 
 
 def _assert_name_denotes(name, mesh_params):
-    import dataclasses
-    import json
-
-    from dragnet.dataset._sweep import _with_defaults
+    from dragnet.dataset._sweep import _name_of
     from dragnet.unitcells import RESOLUTIONS
 
     assert name in RESOLUTIONS, f"resolution {name!r} of the data is not defined"
-    stored = _with_defaults(json.loads(mesh_params))
-    assert stored == dataclasses.asdict(RESOLUTIONS[name]), f"{name!r} now means other settings"
+    assert _name_of(mesh_params) == name, f"{name!r} now means other settings"
 
 
 def _rows(name):
