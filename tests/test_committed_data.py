@@ -11,12 +11,13 @@ DATA = Path(__file__).resolve().parent.parent / "data"
 GRID = {c.case_id: c for c in grid_cases("all", clearance=2e-5)}
 
 
-def _assert_name_denotes(name, mesh_params):
+def _assert_name_denotes(name, mesh_params, packing):
+    # (per packing: "production" refined FCC only on 2026-12-17, SC and BCC records stand)
     from dragnet.dataset._sweep import _name_of
     from dragnet.unitcells import RESOLUTIONS
 
     assert name in RESOLUTIONS, f"resolution {name!r} of the data is not defined"
-    assert _name_of(mesh_params) == name, f"{name!r} now means other settings"
+    assert _name_of(mesh_params, packing) == name, f"{name!r} now means other {packing} settings"
 
 
 def _rows(name):
@@ -38,7 +39,7 @@ def test_committed_dataset_rows(name):
     assert len(set(ids)) == len(ids)
     # one dataset, one mesh setting, still known by the name the rows carry
     assert len({(r["resolution"], r["mesh_params"]) for r in rows}) == 1
-    _assert_name_denotes(rows[0]["resolution"], rows[0]["mesh_params"])
+    _assert_name_denotes(rows[0]["resolution"], rows[0]["mesh_params"], rows[0]["packing"])
     for r in rows:
         assert r["status"] == "ok", (r["case_id"], r["error"])
         assert r["mode"] == "cell"
@@ -107,7 +108,8 @@ def test_datasets_are_complete():
     ("folder", "case_id"),
     [
         ("table51", "BCC-d0.0001000-x0.0010000-y0.0010000-z0.0050000"),
-        ("table51-v2", "FCC-d0.0002000-x0.0010000-y0.0010000-z0.0050000"),
+        ("table51-v2", "BCC-d0.0001000-x0.0010000-y0.0010000-z0.0050000"),
+        ("table51-v2", "SC-d0.0009000-x0.0055000-y0.0045000-z0.0055000"),
     ],
 )
 def test_the_mesh_of_a_committed_record_is_reproduced(folder, case_id):
@@ -126,14 +128,15 @@ def test_the_mesh_of_a_committed_record_is_reproduced(folder, case_id):
     made_with = json.loads(rec["versions"])["gmsh"]
     if gmsh.__version__ != made_with:  # another gmsh meshes differently (Debian 13: 4.13)
         pytest.skip(f"record meshed with gmsh {made_with}, this is gmsh {gmsh.__version__}")
-    _assert_name_denotes(rec["resolution"], rec["mesh_params"])
+    _assert_name_denotes(rec["resolution"], rec["mesh_params"], rec["packing"])
     case = GRID[case_id]
     cm = mesh_cell(UnitCell(case.params(clearance=rec["clearance"])), rec["resolution"])
     # Bit-identical with the libraries that made the record (gmsh's volume against dolfinx's
     # quadrature: equal to ~1e-11). Other builds of the same gmsh (OCCT, libm) move a few
     # cells: on Debian 12 with glibc 2.36-9+deb12u14 the production-v1 BCC record's 22978
-    # cells became 22974 (volume -1.2e-7, drag +0.04 %), its production FCC record was
-    # reproduced exactly. A changed setting or size field moves percents of the cells.
+    # cells became 22974 (volume -1.2e-7, drag +0.04 %), a production FCC record (since
+    # recomputed) was reproduced exactly. A changed setting or size field moves percents of
+    # the cells.
     assert cm.stats.n_cells == pytest.approx(rec["n_cells"], rel=1e-3)
     assert cm.stats.fluid_volume / rec["L"] ** 3 == pytest.approx(rec["porosity_mesh"], rel=1e-6)
 
@@ -154,7 +157,7 @@ def test_the_recomputed_records_use_the_current_production_setting():
             assert rec["status"] == "ok", (rec["case_id"], rec["error"])
             assert rec["resolution"] == "production", rec["case_id"]
             assert rec["balance_error_variational"] < 1e-4, rec["case_id"]
-        _assert_name_denotes("production", next(iter(good.values()))["mesh_params"])
+            _assert_name_denotes("production", rec["mesh_params"], rec["packing"])
 
 
 @pytest.mark.xfail(

@@ -263,6 +263,39 @@ def test_relabel_names_records_after_their_own_mesh_settings(tmp_path):
         relabel_resolutions(new)
 
 
+def test_a_resolution_refined_for_one_packing_keeps_the_other_packings_records(tmp_path):
+    # "production" refined its FCC meshes only: resuming recomputes the FCC records (their
+    # settings mesh FCC otherwise) and keeps the SC ones, which keep the name
+    import dataclasses
+
+    from dragnet.dataset import relabel_resolutions
+    from dragnet.dataset._sweep import SweepSummary, _name_of
+    from dragnet.unitcells import RESOLUTIONS, MeshParams
+
+    before = MeshParams(scale=1.7)
+    after = dataclasses.replace(before, packing_h_large=(("FCC", 0.5),))
+    sc, fcc = _case("SC", 1e-3, 0.005, 0.005, 0.005), _case("FCC", 1e-3, 0.005, 0.005, 0.005)
+    out = tmp_path / "sweep"
+    for case in (sc, fcc):
+        rec = _fake_ok_record(case.case_id, "custom", dataclasses.asdict(before))
+        write_record(
+            out / "records", dict(rec, packing=case.packing, clearance=CLEARANCE, mode="cell")
+        )
+    sweep = Sweep(out, [sc, fcc], resolution=after, clearance=CLEARANCE, progress=False)
+    summary = SweepSummary(out_dir=str(out), total=2)
+    todo, _, _ = sweep._classify(summary)
+    assert [c.case_id for c in todo] == [fcc.case_id] and summary.skipped == 1
+    # names per packing: the settings "production" had before its FCC refinement name SC
+    # records "production" still, FCC records nothing
+    prod = RESOLUTIONS["production"]
+    assert dict(prod.packing_h_large).get("FCC", 1.0) < 1.0
+    old_prod = dataclasses.asdict(dataclasses.replace(prod, packing_h_large=()))
+    assert _name_of(old_prod, "SC") == _name_of(old_prod, "BCC") == "production"
+    assert _name_of(old_prod, "FCC") == _name_of(old_prod) == "custom"
+    assert _name_of(dataclasses.asdict(prod), "FCC") == "production"
+    assert relabel_resolutions(out) == {"relabelled": 0, "unchanged": 2, "invalid": 0}
+
+
 def test_cli_case_sources_and_bad_input(tmp_path):
     r = run_cli("--grid", "BCC", "--limit", "0", "--out", tmp_path / "g", "--json")
     assert r.returncode == 0, r.stderr

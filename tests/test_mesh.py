@@ -1,6 +1,7 @@
 """Meshes of the three packings: volumes, areas, physical groups and file export."""
 
 import math
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -214,19 +215,50 @@ def test_packing_scale_validates_and_survives_json():
     assert mp.packing_scale == (("FCC", 0.8),)
     assert (mp.scale_for("FCC"), mp.scale_for("SC")) == (1.5 * 0.8, 1.5)
     assert MeshParams(**json.loads(json.dumps(dataclasses.asdict(mp)))) == mp
-    for bad, match in (
-        ((("HCP", 0.8),), "must be SC, BCC or FCC"),
-        ((("SC", 0.0),), "factor a finite number > 0"),
-        ((("SC", 0.8), ("SC", 0.9)), "names a packing twice"),
-        (("SC",), "must be \\(packing, factor\\) pairs"),
-    ):
-        with pytest.raises(ValueError, match=match):
-            MeshParams(packing_scale=bad)
+    for field in ("packing_scale", "packing_h_large"):
+        for bad, match in (
+            ((("HCP", 0.8),), "must be SC, BCC or FCC"),
+            ((("SC", 0.0),), "factor a finite number > 0"),
+            ((("SC", 0.8), ("SC", 0.9)), "names a packing twice"),
+            (("SC",), "must be \\(packing, factor\\) pairs"),
+        ):
+            with pytest.raises(ValueError, match=f"{field}.*{match}"):
+                MeshParams(**{field: bad})
     # "production" = "fast" at the 0.83x level of its convergence study on SC and FCC only
     acc, fast = RESOLUTIONS["production"], RESOLUTIONS["fast"]
     for p in ("SC", "FCC"):
         assert acc.scale_for(p) == fast.refined(1 / 1.2).scale
     assert acc.scale_for("BCC") == fast.scale
+    # ... with the large spheres' size halved on FCC (its throats converge slowest)
+    assert acc.for_packing("FCC").h_large == fast.h_large / 2
+    assert acc.for_packing("SC").h_large == acc.for_packing("BCC").h_large == fast.h_large
+
+
+def test_for_packing_folds_the_per_packing_factors():
+    mp = MeshParams(
+        scale=1.5, h_large=0.06, packing_scale=[["FCC", 0.8]], packing_h_large=[["FCC", 0.5]]
+    )
+    fcc, sc = mp.for_packing("FCC"), mp.for_packing("SC")
+    assert (fcc.scale, fcc.h_large) == (1.5 * 0.8, 0.06 * 0.5)
+    assert fcc.packing_scale == fcc.packing_h_large == ()
+    assert sc == MeshParams(scale=1.5, h_large=0.06)
+    # a factor for another packing does not change how this one is meshed
+    assert MeshParams(packing_h_large=(("FCC", 0.5),)).for_packing("SC") == MeshParams()
+
+
+def test_packing_h_large_refines_the_large_spheres_of_its_packing_only():
+    from dragnet.unitcells import mesh_cell
+
+    dia, pos = CASES["BCC"]
+    cell = UnitCell.from_params("BCC", d=dia, center=pos)
+    base = MeshParams(scale=2.0)
+    by_packing = mesh_cell(cell, replace(base, packing_h_large=(("BCC", 0.8),)))
+    direct = mesh_cell(cell, replace(base, h_large=base.h_large * 0.8))
+    other = mesh_cell(cell, replace(base, packing_h_large=(("FCC", 0.8),)))
+    plain = mesh_cell(cell, base)
+    assert by_packing.stats.n_cells == direct.stats.n_cells > plain.stats.n_cells
+    assert by_packing.stats.fluid_volume == direct.stats.fluid_volume
+    assert other.stats.n_cells == plain.stats.n_cells
 
 
 def test_packing_scale_refines_the_mesh_of_its_packing_only():

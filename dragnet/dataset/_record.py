@@ -60,12 +60,23 @@ def _json_str(obj) -> str:
     return json.dumps(_clean(obj), sort_keys=True, separators=(",", ":"))
 
 
-def _resolution_name(resolution) -> str:
+def _resolution_name(resolution, packing: str | None = None) -> str:
+    """The :data:`RESOLUTIONS` name of ``resolution`` (a name or :class:`MeshParams`).
+
+    With ``packing``, the first name (in :data:`RESOLUTIONS` order) that meshes a cell of that
+    packing alike (:meth:`MeshParams.for_packing`): a resolution refined for one packing keeps
+    the name of the records of the others. Else ``"custom"``.
+    """
     if isinstance(resolution, str):
         return resolution
     for name, mp in RESOLUTIONS.items():
         if mp == resolution:
             return name
+    if packing is not None:
+        mine = resolution.for_packing(packing)
+        for name, mp in RESOLUTIONS.items():
+            if mp.for_packing(packing) == mine:
+                return name
     return "custom"
 
 

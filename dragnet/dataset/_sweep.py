@@ -461,6 +461,14 @@ class Sweep:
                     record_settings(rec),
                 )
                 todo.append(case)
+            elif rec.get("status") == "ok" and not self._meshed_alike(rec, case.packing):
+                # the resolution's name now means other settings for this packing
+                log.warning(
+                    "record %s was meshed with other %r settings; recomputing",
+                    case.case_id,
+                    rec.get("resolution"),
+                )
+                todo.append(case)
             elif rec.get("status") == "ok":
                 summary.skipped += 1
                 balance.append(rec.get("balance_error"))
@@ -470,6 +478,15 @@ class Sweep:
             else:
                 todo.append(case)
         return todo, balance, failed_before
+
+    def _meshed_alike(self, rec: dict, packing: str) -> bool:
+        """Whether a record's stored mesh settings mesh ``packing`` as this sweep's do."""
+        stored = _stored_mesh_params(rec.get("mesh_params"))
+        if stored is None:  # settings not stored (older records): the name decides
+            return True
+        mine = self.resolution
+        mine = RESOLUTIONS[mine] if isinstance(mine, str) else mine
+        return stored.for_packing(packing) == mine.for_packing(packing)
 
     def _task(self, case: GridCase) -> tuple:
         return (
@@ -682,15 +699,27 @@ def _with_defaults(mesh_params):
         return mesh_params
 
 
-def _name_of(mesh_params) -> str:
-    """The :data:`RESOLUTIONS` name of stored mesh settings (dict or JSON text), else custom."""
+def _stored_mesh_params(mesh_params) -> MeshParams | None:
+    """Stored mesh settings (dict or JSON text) as :class:`MeshParams`; None if not valid."""
     if isinstance(mesh_params, str):
-        mesh_params = json.loads(mesh_params)
+        try:
+            mesh_params = json.loads(mesh_params)
+        except json.JSONDecodeError:
+            return None
     full = _with_defaults(mesh_params)
     try:
-        return _resolution_name(MeshParams(**full))
+        return MeshParams(**full)
     except (TypeError, ValueError):
-        return "custom"
+        return None
+
+
+def _name_of(mesh_params, packing: str | None = None) -> str:
+    """The :data:`RESOLUTIONS` name of stored mesh settings (dict or JSON text), else custom.
+
+    With ``packing``, the name of the first resolution that meshes that packing alike.
+    """
+    mp = _stored_mesh_params(mesh_params)
+    return "custom" if mp is None else _resolution_name(mp, packing)
 
 
 def relabel_resolutions(out_dir: str | os.PathLike) -> dict[str, int]:
@@ -720,12 +749,17 @@ def relabel_resolutions(out_dir: str | os.PathLike) -> dict[str, int]:
         good, bad = scan_records(out_dir)
         counts["invalid"] = len(bad)
         # failed records store no mesh settings: they take the folder's name
+        # (per packing: a resolution refined for one packing keeps the others' records)
         names = {
-            cid: _name_of(rec["mesh_params"]) for cid, rec in good.items() if rec.get("mesh_params")
+            cid: _name_of(rec["mesh_params"], rec.get("packing"))
+            for cid, rec in good.items()
+            if rec.get("mesh_params")
         }
         path = out_dir / MANIFEST_NAME
         man = json.loads(path.read_text()) if path.exists() else None
-        folder = set(names.values()) | (
+        # the manifest's settings are those of the sweep's start: they name a folder of no
+        # (successful) records only
+        folder = set(names.values()) or (
             {_name_of(man["mesh_params"])} if man and man.get("mesh_params") else set()
         )
         if len(folder) > 1:

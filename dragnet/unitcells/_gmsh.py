@@ -77,6 +77,11 @@ class MeshParams:
     packing_scale : tuple of (str, float)
         Extra factor on ``scale`` per packing, e.g. ``(("FCC", 0.8),)``: the packings converge
         at different rates (FCC slowest). Empty (default): 1 for all.
+    packing_h_large : tuple of (str, float)
+        Extra factor on ``h_large`` per packing, e.g. ``(("FCC", 0.5),)``: the drag in the
+        FCC throats is set by the mesh on the large spheres
+        (``benchmarks/results/mesh_sensitivity_fcc_*.txt``). Empty (default): 1 for all.
+        :meth:`for_packing` folds both per-packing factors into plain settings.
     """
 
     order: int = 2
@@ -93,6 +98,7 @@ class MeshParams:
     algorithm2d: int = 6
     lc_integration_precision: float = 1e-9
     packing_scale: tuple = ()
+    packing_h_large: tuple = ()
 
     def __post_init__(self):
         if self.order not in (1, 2):
@@ -119,30 +125,49 @@ class MeshParams:
         v = self.lc_integration_precision
         if not (isinstance(v, int | float) and math.isfinite(v) and 0 < v < 1):
             raise ValueError(f"lc_integration_precision={v!r} must be in (0, 1)")
-        # (lists from JSON records become tuples: equal settings compare and hash equal)
-        try:
-            ps = tuple((str(k), float(f)) for k, f in self.packing_scale)
-        except (TypeError, ValueError):
-            raise ValueError(
-                f"packing_scale={self.packing_scale!r} must be (packing, factor) pairs"
-            ) from None
-        for k, f in ps:
-            if k not in ("SC", "BCC", "FCC") or not (math.isfinite(f) and f > 0):
-                raise ValueError(
-                    f"packing_scale entry ({k!r}, {f!r}): the packing must be SC, BCC or FCC "
-                    "and the factor a finite number > 0"
-                )
-        if len({k for k, _ in ps}) != len(ps):
-            raise ValueError(f"packing_scale={self.packing_scale!r} names a packing twice")
-        object.__setattr__(self, "packing_scale", ps)
+        for name in ("packing_scale", "packing_h_large"):
+            object.__setattr__(self, name, _packing_factors(name, getattr(self, name)))
 
     def scale_for(self, packing: str) -> float:
         """``scale`` times the ``packing_scale`` factor of ``packing``."""
         return self.scale * dict(self.packing_scale).get(packing, 1.0)
 
+    def for_packing(self, packing: str) -> MeshParams:
+        """The plain settings a cell of ``packing`` is meshed with (per-packing factors folded).
+
+        Two settings mesh a cell of ``packing`` alike exactly when these are equal.
+        """
+        return replace(
+            self,
+            scale=self.scale_for(packing),
+            h_large=self.h_large * dict(self.packing_h_large).get(packing, 1.0),
+            packing_scale=(),
+            packing_h_large=(),
+        )
+
     def refined(self, factor: float) -> MeshParams:
         """The same settings with the whole size field multiplied by ``factor``."""
         return replace(self, scale=self.scale * factor)
+
+
+def _packing_factors(name: str, value) -> tuple:
+    """``value`` as validated ``((packing, factor), ...)``.
+
+    Lists read back from JSON become tuples: equal settings compare and hash equal.
+    """
+    try:
+        ps = tuple((str(k), float(f)) for k, f in value)
+    except (TypeError, ValueError):
+        raise ValueError(f"{name}={value!r} must be (packing, factor) pairs") from None
+    for k, f in ps:
+        if k not in ("SC", "BCC", "FCC") or not (math.isfinite(f) and f > 0):
+            raise ValueError(
+                f"{name} entry ({k!r}, {f!r}): the packing must be SC, BCC or FCC "
+                "and the factor a finite number > 0"
+            )
+    if len({k for k, _ in ps}) != len(ps):
+        raise ValueError(f"{name}={value!r} names a packing twice")
+    return ps
 
 
 #: Named resolutions, all chosen with ``benchmarks/convergence_study.py`` (geometrically similar
@@ -154,9 +179,12 @@ class MeshParams:
 #: ``fast``: finer skeleton surfaces (the pore throats set the flow around the small sphere),
 #: coarser grading away from the spheres and across the near-contact gaps, cheaper 1-D and
 #: 2-D meshing (median 1.27 %, worst 5.16 %, FCC). ``production``: ``fast`` refined by 1/1.2
-#: on SC and FCC (that study's 0.83x level there, 1x on BCC: 0.84 % median, 2.40 % worst);
-#: its own study (``convergence-production/``): median 0.87 %, SC and BCC <= 1.33 %, FCC
-#: 3.0-4.9 % (FCC drags still rising 0.5-1 % per 1.2x refinement).
+#: on SC and FCC (that study's 0.83x level there, 1x on BCC: 0.84 % median, 2.40 % worst),
+#: and ``h_large`` halved on FCC: without it (the setting of 2026-12-17, ``convergence-
+#: production/``: median 0.87 %, SC and BCC <= 1.33 %, FCC 3.0-4.9 %) the FCC drags still rose
+#: 0.5-1 % per 1.2x refinement, set by the mesh on the large spheres around the throats
+#: (``mesh_sensitivity_fcc_*.txt``); with it, FCC 0.30-0.75 % (``convergence-production-fcc/``).
+#: SC and BCC are meshed as before (:meth:`MeshParams.for_packing`), so their records stand.
 _PRODUCTION_V1 = MeshParams(
     h_bulk=0.15, h_large=0.08, gap_n=0.7, h_min=0.01, small_n=8.0, growth=0.25
 )
@@ -170,7 +198,9 @@ _FAST = MeshParams(
     algorithm2d=5,
     lc_integration_precision=1e-3,
 )
-_PRODUCTION = replace(_FAST, packing_scale=(("SC", 1 / 1.2), ("FCC", 1 / 1.2)))
+_PRODUCTION = replace(
+    _FAST, packing_scale=(("SC", 1 / 1.2), ("FCC", 1 / 1.2)), packing_h_large=(("FCC", 0.5),)
+)
 RESOLUTIONS = {
     "coarse": _PRODUCTION_V1.refined(1.6),
     "production": _PRODUCTION,
@@ -402,7 +432,8 @@ def set_size_field(model, cell: UnitCell, mp: MeshParams) -> int:
     one MathEval field per term (the same meshes, node for node), ~20 % less meshing time
     (gmsh's per-field overhead dominated the ~50 evaluations per size query).
     """
-    L, s = cell.L, mp.scale_for(cell.packing)
+    mp = mp.for_packing(cell.packing)
+    L, s = cell.L, mp.scale
     h_bulk, h_large = mp.h_bulk * L * s, mp.h_large * L * s
     h_small = min(cell.small.diameter / mp.small_n * s, h_large) if cell.small else h_large
     h_min = min(mp.h_min * L * s, h_small)
