@@ -163,9 +163,9 @@ def test_the_recomputed_records_use_the_current_production_setting():
 @pytest.mark.xfail(
     strict=True,
     reason="unmet target of the Stokes issue: the surface-integral balance of the committed "
-    "(production-v1) solves is 0.7-1.5 % (production: 0.56-1.06 %), converging ~O(h) with the "
-    "skeleton mesh (README, "
-    "benchmarks/results/surface_balance.txt); the variational forces balance to <= 4.1e-5",
+    "(production-v1) solves is 0.7-1.5 % (production: SC and BCC 0.64-1.14 %, FCC 0.23 %), "
+    "converging ~O(h) with the skeleton mesh (README, benchmarks/results/surface_balance.txt); "
+    "the variational forces balance to <= 4.1e-5",
 )
 def test_surface_integral_balance_meets_the_half_percent_target():
     worst = max(r["balance_error"] for r in _rows("table51.csv") + _rows("random_holdout.csv"))

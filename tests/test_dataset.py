@@ -572,6 +572,49 @@ def test_kill9_then_resume_gives_a_complete_csv(tmp_path):
 
 
 @pytest.mark.fem
+def test_sigterm_stops_a_sweep_like_ctrl_c(tmp_path):
+    # a sweep started in the background by a script ignores SIGINT: `kill PID` (SIGTERM) must
+    # stop it cleanly: exit 130, workers stopped, the records written so far valid
+    from dragnet.dataset import scan_records
+
+    out = tmp_path / "ds"
+    csv_in = cases_csv(tmp_path / "c.csv", GOOD)
+    args = ["--cases", csv_in, "--out", out, "--resolution", RES, "--workers", "1"]
+    p = subprocess.Popen(
+        dragnet_cmd() + ["generate", *map(str, args)],
+        env=_env(),
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.PIPE,
+        text=True,
+        start_new_session=True,
+    )
+    try:
+        deadline = time.monotonic() + 300
+        while not list(out.glob("records/*.json")):
+            assert p.poll() is None, "the sweep ended before it could be stopped"
+            assert time.monotonic() < deadline, "no record after 300 s"
+            time.sleep(0.2)
+        p.send_signal(signal.SIGTERM)
+        _, err = p.communicate(timeout=60)
+        assert p.returncode == 130, err
+        assert "interrupted" in err
+        deadline = time.monotonic() + 20
+        while _alive_in_group(p.pid):
+            assert time.monotonic() < deadline, f"orphans: {_alive_in_group(p.pid)}"
+            time.sleep(0.2)
+        good, bad = scan_records(out)
+        assert not bad and 1 <= len(good) <= 2
+        assert "sweep interrupted (KeyboardInterrupt)" in (out / "sweep.log").read_text()
+    finally:
+        if p.poll() is None:
+            p.kill()
+        try:
+            os.killpg(p.pid, signal.SIGKILL)
+        except ProcessLookupError:
+            pass
+
+
+@pytest.mark.fem
 @pytest.mark.mpi
 def test_mpi_executor_matches_local(local_sweep, tmp_path, mpirun):
     out = tmp_path / "ds"

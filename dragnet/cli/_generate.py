@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import contextlib
 import logging
 import sys
 
@@ -160,6 +161,31 @@ def _cases(args):
     return cases
 
 
+@contextlib.contextmanager
+def _terminate_as_interrupt():
+    """SIGTERM stops a sweep as Ctrl-C does (workers stopped, records kept, exit 130).
+
+    A sweep started in the background by a script (``nohup ... &``) ignores SIGINT, so
+    ``kill PID`` (SIGTERM) is how it is stopped; without this the workers would be left
+    running their cases.
+    """
+    import signal
+    import threading
+
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+
+    def handler(signum, frame):
+        raise KeyboardInterrupt(f"signal {signum}")
+
+    old = signal.signal(signal.SIGTERM, handler)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, old)
+
+
 def run(args: argparse.Namespace) -> int:
     """Run ``dragnet generate``."""
     from dragnet.dataset import Sweep, SweepLocked, consolidate
@@ -191,7 +217,7 @@ def run(args: argparse.Namespace) -> int:
         stdout_to_stderr=args.json,
     )
     try:
-        with stdout_to_stderr(args.json):
+        with stdout_to_stderr(args.json), _terminate_as_interrupt():
             summary = sweep.run()
             if args.csv:
                 summary.csv = consolidate(args.out, args.csv).csv

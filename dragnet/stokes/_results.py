@@ -44,7 +44,9 @@ class StokesParams:
     max_it : int
         Iteration cap of the iterative solver.
     direct_max_dofs : int
-        Threshold of ``auto``.
+        Threshold of ``auto``. Out of core, MUMPS stays the faster at the same memory up to
+        the largest ``production`` cells: on the FCC d = 0.1 mm case (426k unknowns) 48 s and
+        2.0 GB against the iterative solver's 92 s and 2.0 GB.
     out_of_core_dofs : int
         Above this many unknowns MUMPS keeps its factors on disk (out-of-core, ICNTL(22) = 1)
         in ``MUMPS_OOC_TMPDIR`` (default: :func:`tempfile.gettempdir`). The factors dominate
@@ -60,7 +62,7 @@ class StokesParams:
     solver: str = "auto"
     rtol: float = 2.0e-11
     max_it: int = 2000
-    direct_max_dofs: int = 400_000
+    direct_max_dofs: int = 600_000
     out_of_core_dofs: int = 150_000
 
     def __post_init__(self):
