@@ -3,6 +3,7 @@
 The solves use the coarse mesh and two BCC cells with d = 1–1.2 mm (a few seconds each).
 """
 
+import contextlib
 import csv
 import json
 import math
@@ -531,44 +532,21 @@ def test_worker_crash_and_task_error_are_recorded(tmp_path, monkeypatch):
 @pytest.mark.fem
 def test_kill9_then_resume_gives_a_complete_csv(tmp_path):
     out = tmp_path / "ds"
-    csv_in = cases_csv(tmp_path / "c.csv", GOOD)
-    args = ["--cases", csv_in, "--out", out, "--resolution", RES, "--workers", "1"]
-    p = subprocess.Popen(
-        dragnet_cmd() + ["generate", *map(str, args)],
-        env=_env(),
-        stdout=subprocess.DEVNULL,
-        stderr=subprocess.DEVNULL,
-        start_new_session=True,
-    )
-    try:
-        deadline = time.monotonic() + 300
-        while not list(out.glob("records/*.json")):
-            assert p.poll() is None, "the sweep ended before it could be killed"
-            assert time.monotonic() < deadline, "no record after 300 s"
-            time.sleep(0.2)
+    args = ["--cases", cases_csv(tmp_path / "c.csv", GOOD), "--out", out, "--resolution", RES]
+    with _sweep_with_a_record(args, out) as p:
         p.send_signal(signal.SIGKILL)
         p.wait(timeout=30)
         # the worker dies with the sweep (PR_SET_PDEATHSIG): no orphan keeps solving
-        deadline = time.monotonic() + 20
-        while _alive_in_group(p.pid):
-            assert time.monotonic() < deadline, f"orphans: {_alive_in_group(p.pid)}"
-            time.sleep(0.2)
+        _assert_no_orphans(p)
         n_before = len(list((out / "records").glob("*.json")))
         assert n_before in (1, 2)
-        r = run_cli(*args, "--json", "--csv", tmp_path / "out.csv")
+        r = run_cli(*args, "--workers", "1", "--json", "--csv", tmp_path / "out.csv")
         assert r.returncode == 0, r.stderr
         s = json.loads(r.stdout)
         assert s["skipped"] == n_before and s["done"] == 2 - n_before and s["complete"]
         rows = read_dataset_csv(tmp_path / "out.csv")
         assert sorted(r["case_id"] for r in rows) == sorted(c.case_id for c in GOOD)
         assert all(r["status"] == "ok" for r in rows)
-    finally:
-        if p.poll() is None:
-            p.kill()
-        try:
-            os.killpg(p.pid, signal.SIGKILL)
-        except ProcessLookupError:
-            pass
 
 
 @pytest.mark.fem
@@ -578,33 +556,36 @@ def test_sigterm_stops_a_sweep_like_ctrl_c(tmp_path):
     from dragnet.dataset import scan_records
 
     out = tmp_path / "ds"
-    csv_in = cases_csv(tmp_path / "c.csv", GOOD)
-    args = ["--cases", csv_in, "--out", out, "--resolution", RES, "--workers", "1"]
+    args = ["--cases", cases_csv(tmp_path / "c.csv", GOOD), "--out", out, "--resolution", RES]
+    with _sweep_with_a_record(args, out, stderr=subprocess.PIPE) as p:
+        p.send_signal(signal.SIGTERM)
+        _, err = p.communicate(timeout=60)
+        assert p.returncode == 130, err
+        assert "interrupted" in err
+        _assert_no_orphans(p)
+        good, bad = scan_records(out)
+        assert not bad and 1 <= len(good) <= 2
+        assert "sweep interrupted (KeyboardInterrupt)" in (out / "sweep.log").read_text()
+
+
+@contextlib.contextmanager
+def _sweep_with_a_record(args, out, stderr=subprocess.DEVNULL):
+    """A ``dragnet generate`` process (one worker, own session) once it wrote a record."""
     p = subprocess.Popen(
-        dragnet_cmd() + ["generate", *map(str, args)],
+        dragnet_cmd() + ["generate", *map(str, args), "--workers", "1"],
         env=_env(),
         stdout=subprocess.DEVNULL,
-        stderr=subprocess.PIPE,
+        stderr=stderr,
         text=True,
         start_new_session=True,
     )
     try:
         deadline = time.monotonic() + 300
         while not list(out.glob("records/*.json")):
-            assert p.poll() is None, "the sweep ended before it could be stopped"
+            assert p.poll() is None, "the sweep ended before its first record"
             assert time.monotonic() < deadline, "no record after 300 s"
             time.sleep(0.2)
-        p.send_signal(signal.SIGTERM)
-        _, err = p.communicate(timeout=60)
-        assert p.returncode == 130, err
-        assert "interrupted" in err
-        deadline = time.monotonic() + 20
-        while _alive_in_group(p.pid):
-            assert time.monotonic() < deadline, f"orphans: {_alive_in_group(p.pid)}"
-            time.sleep(0.2)
-        good, bad = scan_records(out)
-        assert not bad and 1 <= len(good) <= 2
-        assert "sweep interrupted (KeyboardInterrupt)" in (out / "sweep.log").read_text()
+        yield p
     finally:
         if p.poll() is None:
             p.kill()
@@ -612,6 +593,13 @@ def test_sigterm_stops_a_sweep_like_ctrl_c(tmp_path):
             os.killpg(p.pid, signal.SIGKILL)
         except ProcessLookupError:
             pass
+
+
+def _assert_no_orphans(p):
+    deadline = time.monotonic() + 20
+    while _alive_in_group(p.pid):
+        assert time.monotonic() < deadline, f"orphans: {_alive_in_group(p.pid)}"
+        time.sleep(0.2)
 
 
 @pytest.mark.fem
