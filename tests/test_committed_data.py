@@ -17,7 +17,9 @@ def _assert_name_denotes(name, mesh_params, packing):
     from dragnet.unitcells import RESOLUTIONS
 
     assert name in RESOLUTIONS, f"resolution {name!r} of the data is not defined"
-    assert _name_of(mesh_params, packing) == name, f"{name!r} now means other {packing} settings"
+    assert _name_of(mesh_params, packing, prefer=name) == name, (
+        f"{name!r} now means other {packing} settings"
+    )
 
 
 def _rows(name):

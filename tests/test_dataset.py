@@ -295,6 +295,11 @@ def test_a_resolution_refined_for_one_packing_keeps_the_other_packings_records(t
     assert _name_of(old_prod, "FCC") == _name_of(old_prod) == "custom"
     assert _name_of(dataclasses.asdict(prod), "FCC") == "production"
     assert relabel_resolutions(out) == {"relabelled": 0, "unchanged": 2, "invalid": 0}
+    # "fast" and "production" mesh BCC alike: a BCC record keeps whichever name it has
+    fast = dataclasses.asdict(RESOLUTIONS["fast"])
+    assert _name_of(fast, "BCC", prefer="fast") == "fast"
+    assert _name_of(fast, "BCC", prefer="production") == "production"
+    assert _name_of(fast, "SC", prefer="production") == "fast"
 
 
 def test_cli_case_sources_and_bad_input(tmp_path):

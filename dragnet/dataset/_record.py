@@ -60,24 +60,28 @@ def _json_str(obj) -> str:
     return json.dumps(_clean(obj), sort_keys=True, separators=(",", ":"))
 
 
-def _resolution_name(resolution, packing: str | None = None) -> str:
+def _resolution_name(resolution, packing: str | None = None, prefer: str | None = None) -> str:
     """The :data:`RESOLUTIONS` name of ``resolution`` (a name or :class:`MeshParams`).
 
-    With ``packing``, the first name (in :data:`RESOLUTIONS` order) that meshes a cell of that
-    packing alike (:meth:`MeshParams.for_packing`): a resolution refined for one packing keeps
-    the name of the records of the others. Else ``"custom"``.
+    With ``packing``, a name that meshes a cell of that packing alike
+    (:meth:`MeshParams.for_packing`): a resolution refined for one packing keeps the name of
+    the records of the others. Several names may mesh a packing alike (``fast`` and
+    ``production`` on BCC): ``prefer`` (e.g. the record's own name) if it is one of them, else
+    the name of exactly these settings, else the first in :data:`RESOLUTIONS` order. Else
+    ``"custom"``.
     """
     if isinstance(resolution, str):
         return resolution
+    alike = []
+    if packing is not None:
+        mine = resolution.for_packing(packing)
+        alike = [n for n, mp in RESOLUTIONS.items() if mp.for_packing(packing) == mine]
+        if prefer in alike:
+            return prefer
     for name, mp in RESOLUTIONS.items():
         if mp == resolution:
             return name
-    if packing is not None:
-        mine = resolution.for_packing(packing)
-        for name, mp in RESOLUTIONS.items():
-            if mp.for_packing(packing) == mine:
-                return name
-    return "custom"
+    return alike[0] if alike else "custom"
 
 
 def _blank(case: GridCase, resolution, clearance: float, mode: str) -> dict:

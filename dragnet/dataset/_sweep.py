@@ -713,13 +713,14 @@ def _stored_mesh_params(mesh_params) -> MeshParams | None:
         return None
 
 
-def _name_of(mesh_params, packing: str | None = None) -> str:
+def _name_of(mesh_params, packing: str | None = None, prefer: str | None = None) -> str:
     """The :data:`RESOLUTIONS` name of stored mesh settings (dict or JSON text), else custom.
 
-    With ``packing``, the name of the first resolution that meshes that packing alike.
+    With ``packing``, the name of a resolution that meshes that packing alike, ``prefer`` if
+    it does (:func:`._record._resolution_name`).
     """
     mp = _stored_mesh_params(mesh_params)
-    return "custom" if mp is None else _resolution_name(mp, packing)
+    return "custom" if mp is None else _resolution_name(mp, packing, prefer)
 
 
 def relabel_resolutions(out_dir: str | os.PathLike) -> dict[str, int]:
@@ -751,7 +752,7 @@ def relabel_resolutions(out_dir: str | os.PathLike) -> dict[str, int]:
         # failed records store no mesh settings: they take the folder's name
         # (per packing: a resolution refined for one packing keeps the others' records)
         names = {
-            cid: _name_of(rec["mesh_params"], rec.get("packing"))
+            cid: _name_of(rec["mesh_params"], rec.get("packing"), rec.get("resolution"))
             for cid, rec in good.items()
             if rec.get("mesh_params")
         }
