@@ -112,6 +112,7 @@ def test_datasets_are_complete():
         ("table51", "BCC-d0.0001000-x0.0010000-y0.0010000-z0.0050000"),
         ("table51-v2", "BCC-d0.0001000-x0.0010000-y0.0010000-z0.0050000"),
         ("table51-v2", "SC-d0.0009000-x0.0055000-y0.0045000-z0.0055000"),
+        ("random_holdout-v2", "FCC-d0.0001856-x0.0019472-y0.0082115-z0.0033286"),
     ],
 )
 def test_the_mesh_of_a_committed_record_is_reproduced(folder, case_id):
@@ -119,7 +120,7 @@ def test_the_mesh_of_a_committed_record_is_reproduced(folder, case_id):
     # setting (or of the size field) must come with a recompute, not slip in unnoticed
     import json
 
-    from dragnet.unitcells import UnitCell, mesh_cell
+    from dragnet.unitcells import GridCase, UnitCell, mesh_cell
 
     path = DATA / "sweeps" / folder / "records" / f"{case_id}.json"
     if not path.is_file():
@@ -131,7 +132,7 @@ def test_the_mesh_of_a_committed_record_is_reproduced(folder, case_id):
     if gmsh.__version__ != made_with:  # another gmsh meshes differently (Debian 13: 4.13)
         pytest.skip(f"record meshed with gmsh {made_with}, this is gmsh {gmsh.__version__}")
     _assert_name_denotes(rec["resolution"], rec["mesh_params"], rec["packing"])
-    case = GRID[case_id]
+    case = GridCase(case_id, rec["packing"], rec["d"], rec["x"], rec["y"], rec["z"])
     cm = mesh_cell(UnitCell(case.params(clearance=rec["clearance"])), rec["resolution"])
     # Bit-identical with the libraries that made the record (gmsh's volume against dolfinx's
     # quadrature: equal to ~1e-11). Other builds of the same gmsh (OCCT, libm) move a few
