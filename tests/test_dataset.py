@@ -302,6 +302,44 @@ def test_a_resolution_refined_for_one_packing_keeps_the_other_packings_records(t
     assert _name_of(fast, "SC", prefer="production") == "fast"
 
 
+def test_status_counts_every_record_state_without_solving(tmp_path):
+    import dataclasses
+
+    from dragnet.unitcells import MeshParams
+
+    mp = MeshParams(scale=1.7)
+    cases = [_case("FCC", 1e-3, 0.005, 0.005, 0.001 * k) for k in range(1, 7)]
+    out = tmp_path / "s"
+    settings = dict(clearance=CLEARANCE, mode="cell")
+
+    def put(case, **kw):
+        rec = _fake_ok_record(case.case_id, "custom", dataclasses.asdict(mp))
+        write_record(out / "records", dict(rec, packing="FCC", **{**settings, **kw}))
+
+    put(cases[0])  # ok
+    put(cases[1], status="failed")
+    put(cases[2], mode="periodic")  # other settings
+    put(cases[3], mesh_params=json.dumps(dataclasses.asdict(mp.refined(0.5))))
+    (out / "records" / f"{cases[4].case_id}.json").write_text("{")  # corrupt
+    # cases[5]: missing
+    st = Sweep(out, cases, resolution=mp, clearance=CLEARANCE, progress=False).status()
+    assert st.counts == dict(
+        ok=1, failed=1, missing=1, corrupt=1, other_settings=1, meshed_otherwise=1
+    )
+    assert (st.total, st.to_run, st.complete) == (6, 4, False)
+    again = Sweep(out, cases, resolution=mp, clearance=CLEARANCE, retry_failed=True).status()
+    assert again.to_run == 5
+    assert Sweep(out, cases[:1], resolution=mp, clearance=CLEARANCE).status().complete
+    assert sorted(p.name for p in (out / "records").iterdir()) == sorted(
+        f"{c.case_id}.json" for c in cases[:5]
+    )  # nothing written
+    # the CLI: a complete sweep exits 0, an incomplete one 1, --json as the dataclass
+    args = ["--cases", cases_csv(tmp_path / "c.csv", cases[:1]), "--status", "--json"]
+    r = run_cli(*args, "--out", out, "--resolution", "coarse")
+    assert r.returncode == 1, r.stderr  # another resolution: its record is not ok for it
+    assert json.loads(r.stdout)["counts"]["other_settings"] == 1
+
+
 def test_cli_case_sources_and_bad_input(tmp_path):
     r = run_cli("--grid", "BCC", "--limit", "0", "--out", tmp_path / "g", "--json")
     assert r.returncode == 0, r.stderr

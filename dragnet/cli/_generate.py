@@ -105,6 +105,12 @@ def register(subparsers) -> argparse.ArgumentParser:
         "--retry-failed", action="store_true", help="re-run the cases recorded as failed"
     )
     g.add_argument(
+        "--status",
+        action="store_true",
+        help="solve nothing: report how many cases of the sweep have an ok or failed record "
+        "at these settings and how many a run would solve (exit 0 when complete, 1 when not)",
+    )
+    g.add_argument(
         "--csv",
         metavar="PATH",
         help="consolidate all valid records of OUT into this CSV at the end",
@@ -216,6 +222,13 @@ def run(args: argparse.Namespace) -> int:
         progress=progress,
         stdout_to_stderr=args.json,
     )
+    if args.status:
+        st = sweep.status()
+        if args.json:
+            print_json(st.to_dict())
+        else:
+            print(st.format())
+        return 0 if st.complete else EXIT_INCOMPLETE
     try:
         with stdout_to_stderr(args.json), _terminate_as_interrupt():
             summary = sweep.run()

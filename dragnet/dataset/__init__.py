@@ -6,6 +6,7 @@
 - :class:`Sweep`: one checksummed, atomically written record per case in
   ``OUT/records/<case_id>.json``; re-runs skip finished cases, a lock stops two sweeps writing
   one folder, a killed sweep loses only the cases in flight. Local process pool or MPI pool.
+  :meth:`Sweep.status` says where a sweep stands without solving anything.
 - :func:`consolidate`: every valid record -> one CSV sorted by case_id.
 - :func:`relabel_resolutions`: a folder's records named after their own mesh settings.
 
@@ -26,9 +27,11 @@ if TYPE_CHECKING:  # pragma: no cover - for linters and type checkers
     from ._record import RecordError, read_record, record_checksum, run_case, write_record
     from ._schema import COLUMNS, RECORD_VERSION, SCHEMA, Column, schema_markdown
     from ._sweep import (
+        CASE_STATES,
         EXECUTORS,
         Sweep,
         SweepLocked,
+        SweepStatus,
         SweepSummary,
         relabel_resolutions,
         scan_records,
@@ -36,6 +39,7 @@ if TYPE_CHECKING:  # pragma: no cover - for linters and type checkers
     )
 
 __all__ = [
+    "CASE_STATES",
     "COLUMNS",
     "EXECUTORS",
     "RECORD_VERSION",
@@ -45,6 +49,7 @@ __all__ = [
     "RecordError",
     "Sweep",
     "SweepLocked",
+    "SweepStatus",
     "SweepSummary",
     "consolidate",
     "grid_cases",
@@ -77,9 +82,11 @@ _WHERE = {
     ),
     **dict.fromkeys(
         (
+            "CASE_STATES",
             "EXECUTORS",
             "Sweep",
             "SweepLocked",
+            "SweepStatus",
             "SweepSummary",
             "relabel_resolutions",
             "scan_records",

@@ -203,6 +203,50 @@ class SweepSummary:
         return "\n".join(lines)
 
 
+#: States of a case's record in a dataset folder (:meth:`Sweep.status`): ``ok`` and
+#: ``failed`` at this sweep's settings; ``missing``, ``corrupt`` (unreadable or checksum
+#: mismatch), ``other_settings`` (resolution name, clearance or mode differ) and
+#: ``meshed_otherwise`` (the resolution's name now meshes the case's packing otherwise) are
+#: solved by the next run.
+CASE_STATES = ("ok", "failed", "missing", "corrupt", "other_settings", "meshed_otherwise")
+
+
+@dataclasses.dataclass(frozen=True)
+class SweepStatus:
+    """Where a sweep stands (:meth:`Sweep.status`).
+
+    Attributes
+    ----------
+    out_dir : str
+        Dataset folder.
+    total : int
+        Cases of the sweep.
+    to_run : int
+        Cases the next run would solve.
+    counts : dict of str to int
+        Cases per record state (:data:`CASE_STATES`).
+    """
+
+    out_dir: str
+    total: int
+    to_run: int
+    counts: dict
+
+    @property
+    def complete(self) -> bool:
+        """Every case has an ``ok`` record at the sweep's settings."""
+        return self.counts.get("ok", 0) == self.total
+
+    def to_dict(self) -> dict:
+        """Plain-JSON representation."""
+        return dict(dataclasses.asdict(self), complete=self.complete)
+
+    def format(self) -> str:
+        """One human-readable line."""
+        parts = ", ".join(f"{v} {k.replace('_', ' ')}" for k, v in self.counts.items() if v)
+        return f"sweep {self.out_dir}: {self.total} cases: {parts or 'none'}; {self.to_run} to run"
+
+
 @contextlib.contextmanager
 def _env(**values: str) -> Iterator[None]:
     """Set environment variables that are not set yet, for the block (workers inherit them)."""
@@ -439,45 +483,68 @@ class Sweep:
                 log.info("removed the temporary file %s of an interrupted write", p.name)
 
     # --- running ------------------------------------------------------------------------------
-    def _classify(self, summary: SweepSummary) -> tuple[list[GridCase], list[float], set[str]]:
-        todo, balance, failed_before = [], [], set()
-        mine = record_settings(self._settings())
-        for case in self.cases:
-            path = self.records_dir / f"{case.case_id}.json"
-            if not path.exists():
-                todo.append(case)
-                continue
-            try:
-                rec = read_record(path)
-            except RecordError as e:
+    def _state(self, case: GridCase, mine: dict, quiet: bool = False) -> tuple[str, dict | None]:
+        """What the folder holds for ``case``: one of :data:`CASE_STATES`, and its record."""
+        path = self.records_dir / f"{case.case_id}.json"
+        if not path.exists():
+            return "missing", None
+        try:
+            rec = read_record(path)
+        except RecordError as e:
+            if not quiet:
                 log.warning("invalid record, recomputing %s: %s", case.case_id, e)
-                summary.recomputed_corrupt += 1
-                todo.append(case)
-                continue
-            if record_settings(rec) != mine:
+            return "corrupt", None
+        if record_settings(rec) != mine:
+            if not quiet:
                 log.warning(
                     "record %s has other settings %s; recomputing",
                     case.case_id,
                     record_settings(rec),
                 )
-                todo.append(case)
-            elif rec.get("status") == "ok" and not self._meshed_alike(rec, case.packing):
-                # the resolution's name now means other settings for this packing
+            return "other_settings", rec
+        if rec.get("status") == "ok" and not self._meshed_alike(rec, case.packing):
+            # the resolution's name now means other settings for this packing
+            if not quiet:
                 log.warning(
                     "record %s was meshed with other %r settings; recomputing",
                     case.case_id,
                     rec.get("resolution"),
                 )
-                todo.append(case)
-            elif rec.get("status") == "ok":
+            return "meshed_otherwise", rec
+        return ("ok" if rec.get("status") == "ok" else "failed"), rec
+
+    def _classify(self, summary: SweepSummary) -> tuple[list[GridCase], list[float], set[str]]:
+        todo, balance, failed_before = [], [], set()
+        mine = record_settings(self._settings())
+        for case in self.cases:
+            state, rec = self._state(case, mine)
+            if state == "corrupt":
+                summary.recomputed_corrupt += 1
+            if state == "ok":
                 summary.skipped += 1
                 balance.append(rec.get("balance_error"))
-            elif not self.retry_failed:
+            elif state == "failed" and not self.retry_failed:
                 summary.skipped_failed += 1
                 failed_before.add(case.case_id)
             else:
                 todo.append(case)
         return todo, balance, failed_before
+
+    def status(self) -> SweepStatus:
+        """Where the sweep stands, without solving, writing or locking anything.
+
+        Returns
+        -------
+        SweepStatus
+            Cases per state of their record (:data:`CASE_STATES`); the cases a run would
+            solve are all but ``ok`` and, without ``retry_failed``, ``failed``.
+        """
+        mine = record_settings(self._settings())
+        counts = dict.fromkeys(CASE_STATES, 0)
+        for case in self.cases:
+            counts[self._state(case, mine, quiet=True)[0]] += 1
+        to_run = len(self.cases) - counts["ok"] - (0 if self.retry_failed else counts["failed"])
+        return SweepStatus(str(self.out_dir), len(self.cases), to_run, counts)
 
     def _meshed_alike(self, rec: dict, packing: str) -> bool:
         """Whether a record's stored mesh settings mesh ``packing`` as this sweep's do."""
