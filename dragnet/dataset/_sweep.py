@@ -751,31 +751,27 @@ def _with_defaults(mesh_params):
     Settings written before a :class:`MeshParams` field existed meant its default (the
     behaviour of then), so they compare equal to the same settings written now.
     """
-    import dataclasses
-
-    from dragnet.unitcells import MeshParams
-
     if not isinstance(mesh_params, dict):
         return mesh_params
-    known = {f.name for f in dataclasses.fields(MeshParams)}
-    try:
-        return dataclasses.asdict(
-            MeshParams(**{k: v for k, v in mesh_params.items() if k in known})
-        )
-    except (TypeError, ValueError):
-        return mesh_params
+    mp = _stored_mesh_params(mesh_params)
+    return mesh_params if mp is None else dataclasses.asdict(mp)
 
 
 def _stored_mesh_params(mesh_params) -> MeshParams | None:
-    """Stored mesh settings (dict or JSON text) as :class:`MeshParams`; None if not valid."""
+    """Stored mesh settings (dict or JSON text) as :class:`MeshParams`; None if not valid.
+
+    Fields unknown to this :class:`MeshParams` are dropped, missing ones take their defaults.
+    """
     if isinstance(mesh_params, str):
         try:
             mesh_params = json.loads(mesh_params)
         except json.JSONDecodeError:
             return None
-    full = _with_defaults(mesh_params)
+    if not isinstance(mesh_params, dict):
+        return None
+    known = {f.name for f in dataclasses.fields(MeshParams)}
     try:
-        return MeshParams(**full)
+        return MeshParams(**{k: v for k, v in mesh_params.items() if k in known})
     except (TypeError, ValueError):
         return None
 
