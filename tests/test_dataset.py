@@ -308,7 +308,7 @@ def test_status_counts_every_record_state_without_solving(tmp_path):
     from dragnet.unitcells import MeshParams
 
     mp = MeshParams(scale=1.7)
-    cases = [_case("FCC", 1e-3, 0.005, 0.005, 0.001 * k) for k in range(1, 7)]
+    cases = [_case("FCC", 1e-3, 0.005, 0.005, 0.001 * k) for k in range(1, 9)]
     out = tmp_path / "s"
     settings = dict(clearance=CLEARANCE, mode="cell")
 
@@ -322,22 +322,33 @@ def test_status_counts_every_record_state_without_solving(tmp_path):
     put(cases[3], mesh_params=json.dumps(dataclasses.asdict(mp.refined(0.5))))
     (out / "records" / f"{cases[4].case_id}.json").write_text("{")  # corrupt
     # cases[5]: missing
-    st = Sweep(out, cases, resolution=mp, clearance=CLEARANCE, progress=False).status()
+    put(cases[6], d=2e-3)  # the case id of another placement (ids reused)
+    put(cases[7], mesh_params='{"scale": -1.0}')  # stored, but not valid settings now
+    sweep = Sweep(out, cases, resolution=mp, clearance=CLEARANCE, progress=False)
+    st = sweep.status()
     assert st.counts == dict(
-        ok=1, failed=1, missing=1, corrupt=1, other_settings=1, meshed_otherwise=1
+        ok=1, failed=1, missing=1, corrupt=1, other_settings=1, meshed_otherwise=2, other_case=1
     )
-    assert (st.total, st.to_run, st.complete) == (6, 4, False)
+    assert (st.total, st.to_run, st.complete) == (8, 5, False)
     again = Sweep(out, cases, resolution=mp, clearance=CLEARANCE, retry_failed=True).status()
-    assert again.to_run == 5
+    assert again.to_run == 6
+    # a run refuses before solving or writing anything, naming the case and both placements
+    with pytest.raises(ValueError, match=rf"{cases[6].case_id} \(FCC d=0.002 at"):
+        sweep.run()
+    assert not (out / "sweep.json").exists()
     assert Sweep(out, cases[:1], resolution=mp, clearance=CLEARANCE).status().complete
     assert sorted(p.name for p in (out / "records").iterdir()) == sorted(
-        f"{c.case_id}.json" for c in cases[:5]
+        f"{c.case_id}.json" for c in cases[:5] + cases[6:]
     )  # nothing written
     # the CLI: a complete sweep exits 0, an incomplete one 1, --json as the dataclass
     args = ["--cases", cases_csv(tmp_path / "c.csv", cases[:1]), "--status", "--json"]
     r = run_cli(*args, "--out", out, "--resolution", "coarse")
     assert r.returncode == 1, r.stderr  # another resolution: its record is not ok for it
     assert json.loads(r.stdout)["counts"]["other_settings"] == 1
+    # a folder started with other settings: --status refuses as a run does
+    Sweep(out, [], resolution="coarse", clearance=CLEARANCE)._check_manifest()  # no solve
+    r = run_cli(*args, "--out", out, "--resolution", "fine")
+    assert r.returncode != 0 and "holds a dataset with other settings" in r.stderr, r.stderr
 
 
 def test_cli_case_sources_and_bad_input(tmp_path):
@@ -679,3 +690,54 @@ def test_mpi_executor_matches_local(local_sweep, tmp_path, mpirun):
     for c in GOOD:
         assert {k: mpi[c.case_id][k] for k in PHYSICS} == {k: local[c.case_id][k] for k in PHYSICS}
     assert len(read_dataset_csv(tmp_path / "mpi.csv")) == 2
+
+
+def test_pool_broken_at_submit_runs_every_case_once(tmp_path):
+    # A pool that breaks while a case is being submitted (a worker killed between two cases):
+    # the results in flight count, the case being submitted goes back to the queue, and no
+    # case is run twice (the executor is a stand-in: no FEM).
+    from concurrent.futures import BrokenExecutor, Future
+
+    runs = []
+
+    class Pool:
+        def __init__(self, accept):
+            self.accept = accept
+
+        def submit(self, fn, task):
+            if self.accept == 0:
+                raise BrokenExecutor("a worker died")
+            self.accept -= 1
+            cid = task[0]["case_id"]
+            runs.append(cid)
+            fut = Future()
+            fut.set_result({"case_id": cid, "status": "ok"})
+            return fut
+
+    class Pools:
+        workers, can_isolate = 2, True
+
+        def __init__(self):
+            self.accepts = [1]  # the first pool takes one case, then breaks
+
+        @contextlib.contextmanager
+        def pool(self, n):
+            yield Pool(self.accepts.pop(0) if self.accepts else 10**6)
+
+    cases = [*GOOD, BAD]
+    got = []
+    sweep = Sweep(tmp_path / "ds", cases, resolution=RES, clearance=CLEARANCE, progress=False)
+    sweep._execute(Pools(), cases, got.append)
+    ids = [c.case_id for c in cases]
+    assert sorted(runs) == sorted(ids)
+    assert sorted(r["case_id"] for r in got) == sorted(ids)
+
+
+@pytest.mark.parametrize(
+    ("stokes_kw", "match"),
+    [({"dp": 0.0}, "dp must be a nonzero"), ({"dpp": 1.0}, r"\['dpp'\] are not StokesParams")],
+)
+def test_sweep_rejects_bad_stokes_settings_before_solving(tmp_path, stokes_kw, match):
+    with pytest.raises(ValueError, match=match):
+        Sweep(tmp_path / "ds", GOOD, resolution=RES, stokes_kw=stokes_kw)
+    assert not (tmp_path / "ds").exists()

@@ -74,6 +74,7 @@ def test_uniform_pressure_gives_zero_force(coarse_results, packing):
     cm, ref = coarse_results[packing]
     p0 = 5.0
     res = solve_mesh(cm, StokesParams(solver="direct", dp=0.0, p_out=p0))
+    assert np.isnan(res.small_drag_normalized)  # no ΔP·L² to normalise by
     # exact in the discrete problem too (no inverted curved cell, exact quadrature of the
     # divergence terms): an inverted cell once made this flow a few % of a 1 Pa drop's
     small = np.array(res.force("small").F)
@@ -136,23 +137,26 @@ def test_out_of_core_direct_solve_gives_the_in_core_forces(coarse_results, tmp_p
         text=True,
         check=True,
     ).stdout.strip()
-    stale = tmp_path / f"dragnet-mumps-{dead}-_mumps_0_abc"  # left by a killed process
-    mine = tmp_path / f"dragnet-mumps-{os.getpid()}-_mumps_0_xyz"
-    stale.write_bytes(b"x")
-    mine.write_bytes(b"x")
+    from dragnet.stokes._solver import _mumps_out_of_core_env, _ooc_host
+
+    host = _ooc_host()
+    stale = tmp_path / f"dragnet-mumps-{host}-{dead}-_mumps_0_abc"  # left by a killed process
+    mine = tmp_path / f"dragnet-mumps-{host}-{os.getpid()}-_mumps_0_xyz"
+    # a dead pid here may be a live process of another node sharing the scratch directory
+    other = tmp_path / f"dragnet-mumps-{host}x-{dead}-_mumps_0_abc"
+    for f in (stale, mine, other):
+        f.write_bytes(b"x")
     assert ref.solver.ksp == "preonly+ldlt(mumps)"  # below the default threshold
     res = solve_mesh(cm, StokesParams(solver="direct", out_of_core_dofs=0))
     assert res.solver.ksp == "preonly+ldlt(mumps,ooc)"
-    assert os.environ["MUMPS_OOC_PREFIX"] == f"dragnet-mumps-{os.getpid()}-"
+    assert os.environ["MUMPS_OOC_PREFIX"] == f"dragnet-mumps-{host}-{os.getpid()}-"
     for fo, fi in zip(res.forces, ref.forces, strict=True):
         np.testing.assert_allclose(fo.F, fi.F, rtol=1e-10, atol=1e-12 * abs(fi.F[1]))
-    assert not stale.exists() and mine.exists()
+    assert not stale.exists() and mine.exists() and other.exists()
     # MUMPS removed its own factor files
-    assert sorted(f.name for f in tmp_path.iterdir()) == [mine.name]
+    assert sorted(f.name for f in tmp_path.iterdir()) == sorted([mine.name, other.name])
     with pytest.raises(ValueError, match="out_of_core_dofs=-1"):
         StokesParams(out_of_core_dofs=-1)
-    from dragnet.stokes._solver import _mumps_out_of_core_env
-
     monkeypatch.setenv("MUMPS_OOC_PREFIX", "mine-")  # the user's own prefix is kept
     _mumps_out_of_core_env()
     assert os.environ["MUMPS_OOC_PREFIX"] == "mine-"

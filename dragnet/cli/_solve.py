@@ -108,7 +108,7 @@ def run(args: argparse.Namespace) -> int:
     for f in res.forces:
         print(
             f"  {f.name:12s} F = ({f.F[0]: .4e}, {f.F[1]: .4e}, {f.F[2]: .4e}) N"
-            f"   F_y/(dP L^2) = {f.F[1] / res.total_force:.5g}"
+            f"   F_y/(dP L^2) = {res.normalized(f.F[1]):.5g}"
         )
     if cell.small:
         print(

@@ -207,8 +207,20 @@ class SweepSummary:
 #: ``failed`` at this sweep's settings; ``missing``, ``corrupt`` (unreadable or checksum
 #: mismatch), ``other_settings`` (resolution name, clearance or mode differ) and
 #: ``meshed_otherwise`` (the resolution's name now meshes the case's packing otherwise) are
-#: solved by the next run.
-CASE_STATES = ("ok", "failed", "missing", "corrupt", "other_settings", "meshed_otherwise")
+#: solved by the next run; ``other_case`` (the record under this case id holds another
+#: packing, diameter or position: case ids reused for other placements) stops a run.
+CASE_STATES = (
+    "ok",
+    "failed",
+    "missing",
+    "corrupt",
+    "other_settings",
+    "meshed_otherwise",
+    "other_case",
+)
+#: Largest difference [m] of a stored diameter or coordinate from its case's (case ids round
+#: to 0.1 µm; a record of the same case matches to round-off).
+PLACEMENT_TOL = 1e-12
 
 
 @dataclasses.dataclass(frozen=True)
@@ -258,6 +270,23 @@ def _env(**values: str) -> Iterator[None]:
     finally:
         for k in added:
             os.environ.pop(k, None)
+
+
+def _placement(obj) -> str:
+    """``packing d=… at (x, y, z)`` of a case or a record (for messages)."""
+    get = obj.get if isinstance(obj, dict) else lambda k: getattr(obj, k)
+    return f"{get('packing')} d={get('d')} at ({get('x')}, {get('y')}, {get('z')})"
+
+
+def _same_placement(rec: dict, case: GridCase) -> bool:
+    """Whether a record is of ``case``'s packing, diameter and position (fields it stores)."""
+    if rec.get("packing") is not None and rec["packing"] != case.packing:
+        return False
+    for k in ("d", "x", "y", "z"):
+        v = rec.get(k)
+        if v is not None and not abs(float(v) - float(getattr(case, k))) <= PLACEMENT_TOL:
+            return False
+    return True
 
 
 class _LocalPools:
@@ -422,6 +451,22 @@ class Sweep:
         self.stdout_to_stderr = bool(stdout_to_stderr)
         self.mp_context = mp_context
         self.stokes_kw = dict(stokes_kw or {})
+        from dragnet.stokes import StokesParams  # light: no dolfinx at import
+
+        # fails here, on a bad field, rather than in every case
+        fields = {f.name for f in dataclasses.fields(StokesParams)} - {"mode"}
+        unknown = sorted(set(self.stokes_kw) - fields)
+        if unknown:
+            raise ValueError(
+                f"stokes_kw {unknown} are not StokesParams fields; allowed: {sorted(fields)} "
+                "(the mode is the mode argument)"
+            )
+        params = StokesParams(mode=mode, **self.stokes_kw)
+        if params.dp == 0:
+            raise ValueError(
+                "stokes_kw dp=0.0: the datasets store drags divided by ΔP·L², so dp must be "
+                "a nonzero pressure drop [Pa]"
+            )
 
     @property
     def records_dir(self) -> Path:
@@ -437,7 +482,8 @@ class Sweep:
             "stokes": self.stokes_kw,
         }
 
-    def _check_manifest(self) -> None:
+    def _check_manifest(self, write: bool = True) -> None:
+        """Refuse a folder of other settings; write the manifest of a new one (``write``)."""
         path = self.out_dir / MANIFEST_NAME
         mine = self._settings()
         if path.exists():
@@ -465,6 +511,8 @@ class Sweep:
                     theirs_mp,
                     mp,
                 )
+            return
+        if not write:
             return
         man = dict(
             mine,
@@ -494,6 +542,10 @@ class Sweep:
             if not quiet:
                 log.warning("invalid record, recomputing %s: %s", case.case_id, e)
             return "corrupt", None
+        if not _same_placement(rec, case):
+            if not quiet:
+                log.warning("record %s holds another placement", case.case_id)
+            return "other_case", rec
         if record_settings(rec) != mine:
             if not quiet:
                 log.warning(
@@ -516,8 +568,12 @@ class Sweep:
     def _classify(self, summary: SweepSummary) -> tuple[list[GridCase], list[float], set[str]]:
         todo, balance, failed_before = [], [], set()
         mine = record_settings(self._settings())
+        clash = []
         for case in self.cases:
             state, rec = self._state(case, mine)
+            if state == "other_case":
+                clash.append(f"{case.case_id} ({_placement(rec)} stored, {_placement(case)} now)")
+                continue
             if state == "corrupt":
                 summary.recomputed_corrupt += 1
             if state == "ok":
@@ -528,6 +584,13 @@ class Sweep:
                 failed_before.add(case.case_id)
             else:
                 todo.append(case)
+        if clash:
+            more = f" and {len(clash) - 3} more" if len(clash) > 3 else ""
+            raise ValueError(
+                f"{self.out_dir} holds records of other placements under {len(clash)} of these "
+                f"case ids: {'; '.join(clash[:3])}{more}; give the cases other ids or use "
+                "another --out"
+            )
         return todo, balance, failed_before
 
     def status(self) -> SweepStatus:
@@ -539,18 +602,24 @@ class Sweep:
             Cases per state of their record (:data:`CASE_STATES`); the cases a run would
             solve are all but ``ok`` and, without ``retry_failed``, ``failed``.
         """
+        self._check_manifest(write=False)  # the same refusal as a run's
         mine = record_settings(self._settings())
         counts = dict.fromkeys(CASE_STATES, 0)
         for case in self.cases:
             counts[self._state(case, mine, quiet=True)[0]] += 1
-        to_run = len(self.cases) - counts["ok"] - (0 if self.retry_failed else counts["failed"])
+        # a run stops on records of other placements: they are not counted as to run
+        kept = counts["ok"] + counts["other_case"] + (0 if self.retry_failed else counts["failed"])
+        to_run = len(self.cases) - kept
         return SweepStatus(str(self.out_dir), len(self.cases), to_run, counts)
 
     def _meshed_alike(self, rec: dict, packing: str) -> bool:
         """Whether a record's stored mesh settings mesh ``packing`` as this sweep's do."""
-        stored = _stored_mesh_params(rec.get("mesh_params"))
-        if stored is None:  # settings not stored (older records): the name decides
+        raw = rec.get("mesh_params")
+        if raw is None or raw == "":  # settings not stored (older records): the name decides
             return True
+        stored = _stored_mesh_params(raw)
+        if stored is None:  # stored, but not valid settings now: not known to be alike
+            return False
         mine = self.resolution
         mine = RESOLUTIONS[mine] if isinstance(mine, str) else mine
         return stored.for_packing(packing) == mine.for_packing(packing)
@@ -583,7 +652,11 @@ class Sweep:
                     try:
                         pending[ex.submit(work, self._task(case))] = case
                     except BrokenExecutor:
-                        return [case, *pending.values(), *queue]
+                        if not pending:  # broke with nothing in flight: this case is suspect
+                            return [case]
+                        # not started: back to the queue; the suspects are those in flight
+                        queue.appendleft(case)
+                        return self._collect(pending, on_record)
                 done, _ = wait(pending, return_when=FIRST_COMPLETED)
                 broken = False
                 for fut in done:
@@ -601,16 +674,20 @@ class Sweep:
                         )
                     on_record(rec)
                 if broken:
-                    # results that made it before the break still count
-                    wait(pending, timeout=60)
-                    lost = []
-                    for fut, case in pending.items():
-                        if fut.done() and not fut.cancelled() and fut.exception() is None:
-                            on_record(fut.result())
-                        else:
-                            lost.append(case)
-                    return lost
+                    return self._collect(pending, on_record)
         return []
+
+    @staticmethod
+    def _collect(pending: dict, on_record: Callable[[dict], None]) -> list:
+        """After a pool broke: record the results that made it; return the cases lost."""
+        wait(pending, timeout=60)
+        lost = []
+        for fut, case in pending.items():
+            if fut.done() and not fut.cancelled() and fut.exception() is None:
+                on_record(fut.result())
+            else:
+                lost.append(case)
+        return lost
 
     def _execute(self, pools, todo: list[GridCase], on_record: Callable[[dict], None]) -> None:
         n = pools.workers
@@ -618,7 +695,7 @@ class Sweep:
         while queue:
             lost = self._drain(pools, queue, n, on_record)
             if not lost:
-                break
+                continue  # done, or the pool broke between cases: a new one takes the rest
             if not pools.can_isolate:
                 raise RuntimeError(f"the MPI worker pool broke with {len(lost)} cases in flight")
             log.warning(
@@ -646,14 +723,15 @@ class Sweep:
         self.out_dir.mkdir(parents=True, exist_ok=True)
         with sweep_lock(self.out_dir), self._logging():
             self.records_dir.mkdir(exist_ok=True)
-            self._check_manifest()
+            self._check_manifest(write=False)
             self._clean_temp_files()
             summary = SweepSummary(
                 out_dir=str(self.out_dir),
                 total=len(self.cases),
                 settings=dict(self._settings(), executor=self.executor, workers=self.workers),
             )
-            todo, balance, failed_ids = self._classify(summary)
+            todo, balance, failed_ids = self._classify(summary)  # may refuse: nothing written
+            self._check_manifest()
             summary.settings["workers"] = pools.workers
             log.info(
                 "sweep started: %d cases, %d to run, %d skipped (ok), %d skipped (failed); "

@@ -99,8 +99,9 @@ class SphereForce:
     F_surface : tuple of float
         Force [N] by the raw surface integral of σ·n, incl. the cut correction (diagnostic).
     cut_correction : float
-        y-force [N] of the face pressure on the sections cut by the inlet/outlet planes
-        (SPEC §2; see :mod:`dragnet.stokes._solver`).
+        y-force [N] added to both forces: in ``cell`` mode that of the face pressure on the
+        sections cut by the inlet/outlet planes (SPEC §2; see :mod:`dragnet.stokes._solver`);
+        in ``periodic`` mode the mean-gradient force ΔP/L × the sphere's volume in the cell.
     fraction : float
         Fraction of the sphere inside the cell.
     """
@@ -161,8 +162,9 @@ class StokesResult:
     forces : tuple of SphereForce
         One per physical sphere (large spheres, then ``small``).
     face_forces : dict
-        Face name -> force [N] of the fluid on that face (∫ σ·n with the fluid's outward
-        normal; a reaction of the symmetry or tangential constraint).
+        Face name -> force [N] of the fluid on that face, ∫ σ n_s dS with n_s = −n_f the
+        face's normal out of the solid side (the convention of the spheres; a reaction of the
+        symmetry or tangential constraint).
     flux : float
         Volumetric flux through the outlet [m³/s].
     superficial_velocity : float
@@ -240,15 +242,20 @@ class StokesResult:
         """y-force on the small sphere [N] (variational form)."""
         return self.force("small").F[1]
 
+    def normalized(self, force: float) -> float:
+        """``force`` / (ΔP L²); NaN without a pressure drop (ΔP = 0)."""
+        total = self.total_force
+        return force / total if total else float("nan")
+
     @property
     def small_drag_normalized(self) -> float:
-        """Small-sphere drag / (ΔP L²)."""
-        return self.small_drag / self.total_force
+        """Small-sphere drag / (ΔP L²) (NaN when ΔP = 0)."""
+        return self.normalized(self.small_drag)
 
     @property
     def small_drag_surface_normalized(self) -> float:
         """Small-sphere drag by the raw surface integral / (ΔP L²) (a diagnostic)."""
-        return self.force("small").F_surface[1] / self.total_force
+        return self.normalized(self.force("small").F_surface[1])
 
     def diagnostics(self) -> dict:
         """The accuracy and cost figures that go with every stored force (plain JSON scalars).

@@ -443,23 +443,32 @@ def _describe(ksp):
 _OOC_PREFIX = "dragnet-mumps-"
 
 
+def _ooc_host() -> str:
+    """The host name as it appears in our out-of-core file names (letters and digits)."""
+    import socket
+
+    return "".join(c for c in socket.gethostname() if c.isalnum()) or "host"
+
+
 def _mumps_out_of_core_env() -> None:
-    """Point MUMPS's out-of-core files at the temporary directory, named by process.
+    """Point MUMPS's out-of-core files at the temporary directory, named by host and process.
 
     MUMPS deletes its files when the factorisation is destroyed; a process killed meanwhile
-    leaves them behind, so files of processes of this host that no longer run are removed.
-    ``MUMPS_OOC_TMPDIR`` and a ``MUMPS_OOC_PREFIX`` of the user's are respected.
+    leaves them behind, so files of this host's processes that no longer run are removed
+    (the host in the name keeps a shared scratch directory safe: another node's files are
+    never touched). ``MUMPS_OOC_TMPDIR`` and a ``MUMPS_OOC_PREFIX`` of the user's are respected.
     """
     import os
     import tempfile
     from pathlib import Path
 
     tmp = os.environ.setdefault("MUMPS_OOC_TMPDIR", tempfile.gettempdir())
-    # ours (unset, or inherited from a parent process): named after this process
+    mine = f"{_OOC_PREFIX}{_ooc_host()}-"
+    # ours (unset, or inherited from a parent process): named after this host and process
     if os.environ.get("MUMPS_OOC_PREFIX", _OOC_PREFIX).startswith(_OOC_PREFIX):
-        os.environ["MUMPS_OOC_PREFIX"] = f"{_OOC_PREFIX}{os.getpid()}-"
-    for f in Path(tmp).glob(f"{_OOC_PREFIX}*"):
-        pid = f.name[len(_OOC_PREFIX) :].split("-", 1)[0]
+        os.environ["MUMPS_OOC_PREFIX"] = f"{mine}{os.getpid()}-"
+    for f in Path(tmp).glob(f"{mine}*"):
+        pid = f.name[len(mine) :].split("-", 1)[0]
         if pid.isdigit() and Path("/proc/self").exists() and not Path(f"/proc/{pid}").exists():
             try:
                 f.unlink()
@@ -536,6 +545,8 @@ def _solve_linear(a_form, L_form, a_ufl, bcs, V, Q, mu, dx, kind, params, mpcs):
         nsp.remove(b)
         if kind == "direct":
             kind = "iterative"  # MUMPS on a nest with a null space is not worth the memory
+            if params.solver == "direct":
+                log.warning("periodic mode: solver='direct' runs the iterative solver")
     t_asm = time.perf_counter() - t0
 
     t0 = time.perf_counter()
@@ -577,7 +588,17 @@ def _solve_linear(a_form, L_form, a_ufl, bcs, V, Q, mu, dx, kind, params, mpcs):
     bnorm = b.norm()
     rel = res.norm() / bnorm if bnorm > 0 else res.norm()
     t_solve = time.perf_counter() - t0
+
+    def free():
+        # free the PETSc objects now: left to the garbage collector, the MUMPS factors and
+        # matrices of a sweep worker pile up (~1 GB per production case)
+        ksp.getPC().reset()  # the factors (the PC wrapper alone does not release them)
+        for obj in (ksp, A, P, b, x, res, nsp):
+            if obj is not None:
+                obj.destroy()
+
     if reason < 0:
+        free()
         raise RuntimeError(
             f"{desc} did not converge (reason {reason}, relative residual {rel:.3e})"
         )
@@ -602,10 +623,5 @@ def _solve_linear(a_form, L_form, a_ufl, bcs, V, Q, mu, dx, kind, params, mpcs):
         uh.x.scatter_forward()
         ph.x.scatter_forward()
     info = SolverInfo(kind, desc, int(its), float(rel), int(reason))
-    # free the PETSc objects now: left to the garbage collector, the MUMPS factors and
-    # matrices of a sweep worker pile up (~1 GB per production case)
-    ksp.getPC().reset()  # the factors (the PC wrapper alone does not release them)
-    for obj in (ksp, A, P, b, x, res, nsp):
-        if obj is not None:
-            obj.destroy()
+    free()
     return uh, ph, info, t_asm, t_solve
