@@ -482,7 +482,7 @@ class Sweep:
             "stokes": self.stokes_kw,
         }
 
-    def _check_manifest(self, write: bool = True) -> None:
+    def _check_manifest(self, write: bool = True, warn: bool = True) -> None:
         """Refuse a folder of other settings; write the manifest of a new one (``write``)."""
         path = self.out_dir / MANIFEST_NAME
         mine = self._settings()
@@ -503,7 +503,7 @@ class Sweep:
                 )
             mp = mesh_params_dict(self.resolution)
             theirs_mp = _with_defaults(old.get("mesh_params"))
-            if theirs_mp is not None and theirs_mp != mp:
+            if warn and theirs_mp is not None and theirs_mp != mp:
                 log.warning(
                     "the mesh settings of resolution %r changed since the dataset was "
                     "started: %s -> %s",
@@ -602,7 +602,7 @@ class Sweep:
             Cases per state of their record (:data:`CASE_STATES`); the cases a run would
             solve are all but ``ok`` and, without ``retry_failed``, ``failed``.
         """
-        self._check_manifest(write=False)  # the same refusal as a run's
+        self._check_manifest(write=False, warn=False)  # the same refusal as a run's
         mine = record_settings(self._settings())
         counts = dict.fromkeys(CASE_STATES, 0)
         for case in self.cases:
