@@ -134,14 +134,15 @@ def test_the_mesh_of_a_committed_record_is_reproduced(folder, case_id):
     _assert_name_denotes(rec["resolution"], rec["mesh_params"], rec["packing"])
     case = GridCase(case_id, rec["packing"], rec["d"], rec["x"], rec["y"], rec["z"])
     cm = mesh_cell(UnitCell(case.params(clearance=rec["clearance"])), rec["resolution"])
-    # Bit-identical with the libraries that made the record (gmsh's volume against dolfinx's
-    # quadrature: equal to ~1e-11). Other builds of the same gmsh (OCCT, libm) move a few
-    # cells: on Debian 12 with glibc 2.36-9+deb12u14 the production-v1 BCC record's 22978
-    # cells became 22974 (volume -1.2e-7, drag +0.04 %), a production FCC record (since
-    # recomputed) was reproduced exactly. A changed setting or size field moves percents of
-    # the cells.
-    assert cm.stats.n_cells == pytest.approx(rec["n_cells"], rel=1e-3)
-    assert cm.stats.fluid_volume / rec["L"] ** 3 == pytest.approx(rec["porosity_mesh"], rel=1e-6)
+    # Bit-identical on the machine and libraries that made the record (gmsh's volume against
+    # dolfinx's quadrature: equal to ~1e-11). The same gmsh on another of these VMs (library
+    # builds, CPU) moves a few tenths of a percent of the cells: on one the production-v1
+    # BCC record's 22978 cells became 22974 (volume -1.2e-7, drag +0.04 %); on
+    # 2026-12-18 (Xeon @ 2.00GHz with AVX-512) that record was exact again, while the
+    # production BCC record below gave 16914 cells instead of 16963 (volume -1.3e-5, drag
+    # +0.06 %). The check is for a changed setting or size field, which moves more.
+    assert cm.stats.n_cells == pytest.approx(rec["n_cells"], rel=5e-3)
+    assert cm.stats.fluid_volume / rec["L"] ** 3 == pytest.approx(rec["porosity_mesh"], rel=5e-5)
 
 
 def test_the_recomputed_records_use_the_current_production_setting():
