@@ -731,7 +731,7 @@ class Sweep:
                 settings=dict(self._settings(), executor=self.executor, workers=self.workers),
             )
             todo, balance, failed_ids = self._classify(summary)  # may refuse: nothing written
-            self._check_manifest()
+            self._check_manifest(warn=False)  # writes a new folder's (warned once above)
             summary.settings["workers"] = pools.workers
             log.info(
                 "sweep started: %d cases, %d to run, %d skipped (ok), %d skipped (failed); "

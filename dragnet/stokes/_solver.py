@@ -497,18 +497,16 @@ def _solve_linear(a_form, L_form, a_ufl, bcs, V, Q, mu, dx, kind, params, mpcs):
     bcs_L = fem.bcs_by_block(fem.extract_function_spaces(L_form), bcs)
     P = None
     if mpcs is None:
+        A = fp.assemble_matrix_nest(a_form, bcs=bcs)
+        A.assemble()
         if kind == "direct":
-            # a nest assembled block by block and converted in place (petsc4py's convert
-            # without ``out``; the blocks are freed): the same matrix as assemble_matrix_block,
-            # entry for entry and with its row layout on every rank, in ~60 % of the time
-            # (assemble_matrix_block inserts through local submatrices)
-            A = fp.assemble_matrix_nest(a_form, bcs=bcs)
-            A.assemble()
+            # converted in place (petsc4py's convert without ``out``; the blocks are freed):
+            # the same matrix as assemble_matrix_block, entry for entry and with its row
+            # layout on every rank, in 65–72 % of the time (benchmarks/bench_assembly.py;
+            # assemble_matrix_block inserts through local submatrices)
             A.convert("aij")
             b = fp.assemble_vector_block(L_form, a_form, bcs=bcs)
         else:
-            A = fp.assemble_matrix_nest(a_form, bcs=bcs)
-            A.assemble()
             P = fp.assemble_matrix_nest(a_p, bcs=bcs)
             P.assemble()
             b = fp.assemble_vector_nest(L_form)
