@@ -192,6 +192,55 @@ def test_lm_rejected_step_raises_mu():
     assert out.stop_reason == "mu_max" and mu[-1] > 1e10
 
 
+def _scripted_linear_problem(outcomes):
+    """Linear least squares whose trial steps are rejected as ``outcomes`` says (False)."""
+    rng = np.random.default_rng(8)
+    A, b = torch.from_numpy(rng.normal(size=(30, 3))), torch.from_numpy(rng.normal(size=30))
+    trials = []
+
+    def res(x):  # trial steps only
+        ok = outcomes[len(trials)]
+        trials.append(x.clone())
+        return (A @ x - b) * (1.0 if ok else 1e3)  # 1e3: the error rises, the step is rejected
+
+    def res_jac(x):
+        return A @ x - b, A
+
+    return res, res_jac, trials, (A, b)
+
+
+def test_lm_mu_follows_trainlm_exactly_through_rejections():
+    # a linear problem: every damped step lowers the error, so only the script rejects
+    outcomes = [True, False, False, True, False, True, True]
+    res, res_jac, trials, (A, b) = _scripted_linear_problem(outcomes)
+    out = levenberg_marquardt(
+        res_jac, res, np.zeros(3), options=LMOptions(mu=10.0, max_epochs=4, min_grad=0.0)
+    )
+    assert out.stop_reason == "max_epochs" and len(trials) == len(outcomes)
+    # x 0.1 on acceptance, x 10 per rejection: 10 -> 1 -> (10, 100) 10 -> (100) 10 -> 1
+    np.testing.assert_allclose(out.history["mu"], [10.0, 1.0, 10.0, 10.0, 1.0], rtol=1e-12)
+    assert np.all(np.diff(out.history["train"]) < 0)
+    # epoch 2 tries mu = 1, 10, 100, each from x1 (a rejected step is not taken): the trials
+    # are x1 + dx with (J'J/Q + mu I) dx = -J'e/Q
+    x1 = trials[0]
+    jj, je = A.T @ A / 30, A.T @ (A @ x1 - b) / 30
+    for k, mu in zip((1, 2, 3), (1.0, 10.0, 100.0), strict=True):
+        dx = torch.linalg.solve(jj + mu * torch.eye(3, dtype=A.dtype), -je)
+        np.testing.assert_allclose(trials[k].numpy(), (x1 + dx).numpy(), rtol=1e-12, atol=1e-15)
+
+
+def test_lm_stops_at_mu_max_without_moving():
+    res, res_jac, trials, _ = _scripted_linear_problem([True] + [False] * 10)
+    out = levenberg_marquardt(
+        res_jac, res, np.zeros(3), options=LMOptions(mu=10.0, mu_max=1e3, min_grad=0.0)
+    )
+    # epoch 2: trials at mu 1, 10, 100, 1000 rejected, then mu 1e4 > mu_max: no step, stop
+    assert out.stop_reason == "mu_max" and out.epochs == 2 and len(trials) == 5
+    assert out.history["train"][2] == out.history["train"][1]
+    np.testing.assert_array_equal(out.x_last, trials[0].numpy())
+    assert out.history["mu"][-1] == pytest.approx(1e4)
+
+
 def test_early_stopping_after_exactly_max_fail_rising_epochs():
     rng = np.random.default_rng(5)
     A, b = rng.normal(size=(60, 8)), rng.normal(size=60)
@@ -278,6 +327,46 @@ def test_estimator_learns_and_accepts_an_eighth_feature(tmp_path):
     assert np.median(rel[est.test_idx_]) < 0.02
 
 
+@pytest.mark.parametrize(
+    "params, message",
+    [
+        (dict(hidden_layer_sizes=4), "hidden_layer_sizes must be a non-empty sequence"),
+        (dict(hidden_layer_sizes=(8, 0)), "positive integers"),
+        (dict(hidden_activation="relu"), "hidden_activation 'relu' is not one of"),
+        (dict(max_epochs=2.7), "max_epochs must be an integer >= 0, got 2.7"),
+        (dict(max_fail=0), "max_fail must be an integer >= 1"),
+        (dict(random_state=-1), "random_state must be None or an integer >= 0, got -1"),
+        (dict(target_range=(-1.0, 1.0)), r"target range \(-1, 1\) must lie strictly inside"),
+        (dict(target_range=(0.0, 1.0)), "strictly inside the \\(0, 1\\)"),
+        (dict(length_scale=0.0), "length_scale must be a cell side > 0"),
+    ],
+)
+def test_estimator_rejects_bad_parameters_before_training(params, message):
+    X, y = synthetic(50, 2)
+    with pytest.raises(ValueError, match=message):
+        DragNetRegressor(**params).fit(X, y)
+    # a linear output reaches any target range
+    DragNetRegressor((3,), output_activation="linear", target_range=(-1, 1), max_epochs=1).fit(X, y)
+
+
+def test_estimator_takes_dataframe_columns_by_name_not_position():
+    pd = pytest.importorskip("pandas")
+    X, y = synthetic(120, 3)
+    df = pd.DataFrame(X, columns=NAMES)
+    est = DragNetRegressor((4,), max_epochs=5, random_state=0).fit(df, y)
+    assert list(est.feature_names_in_) == list(NAMES)
+    shuffled = df[list(reversed(NAMES))]
+    np.testing.assert_array_equal(est.predict(shuffled), est.predict(X))
+    with pytest.raises(ValueError, match="lacks the feature column.*cgm_v"):
+        est.predict(df.rename(columns={"cgm_v": "q"}))
+    # refitted on an array: the names of the earlier fit do not linger
+    est.fit(X, y)
+    assert not hasattr(est, "feature_names_in_")
+    assert est.feature_names_ == tuple(f"x{i}" for i in range(7))
+    with pytest.raises(ValueError, match="one entry per row given to fit \\(120\\), got 3"):
+        est.to_model(case_ids=["a", "b", "c"])
+
+
 # ---------------------------------------------------------------- model files
 
 
@@ -327,6 +416,9 @@ def _write_arrays(path, arrays):
         (lambda a: a.update(length_scale=np.array(-1.0)), "length_scale"),
         (lambda a: a.update(metadata=np.array("{not json")), "not valid JSON"),
         (lambda a: a.update(feature_names=np.array(["a", "b"])), "'feature_names' must be 7"),
+        # a logistic output cannot reach a target mapped to [-1, 1]
+        (lambda a: a.update(target_range=np.array([-1.0, 1.0])), "strictly inside the \\(0, 1\\)"),
+        (lambda a: a.update(history_train=a["history_train"].astype(str)), "must be numeric"),
     ],
 )
 def test_bad_model_file_gives_a_clear_error(tmp_path, mutate, message):
@@ -566,3 +658,14 @@ def test_evaluation_of_a_mixed_dataset_reports_each_packing(tmp_path):
     ref = regression_metrics(data.y[bcc], m.predict(data.X[bcc]))
     assert ev.sets["x:BCC"].metrics["network"] == ref
     assert "x:BCC" in ev.table()
+
+
+def test_evaluation_refuses_a_dataset_of_another_cell_side(tmp_path):
+    m = DragModel.load(DATA / "ann_golden_model.npz")
+    path = _write_csv(tmp_path / "big_cell.csv", 20, 6)
+    path.write_text(path.read_text().replace(",0.01,", ",0.02,"))
+    data = read_training_csv(path, features=m.feature_names)
+    assert data.length_scale == 0.02
+    # its offsets are lengths in a 2 cm cell: the model (1 cm) would read them at twice the scale
+    with pytest.raises(ValueError, match="L = 0.02 m, but the model's offsets refer to L = 0.01"):
+        evaluate_model(m, data)

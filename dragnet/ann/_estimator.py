@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import logging
+import math
+import numbers
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -19,7 +21,7 @@ from ._mapping import (
     transform_target,
 )
 from ._model import DragModel
-from ._network import nguyen_widrow, pack, unpack
+from ._network import ACTIVATIONS, nguyen_widrow, output_range_problem, pack, unpack
 
 __all__ = ["DragNetRegressor", "TrainingHistory", "random_split"]
 
@@ -157,12 +159,56 @@ class DragNetRegressor(RegressorMixin, BaseEstimator):
         self.callback = callback
 
     # ------------------------------------------------------------------ helpers
+    def _check_params(self) -> tuple[int, ...]:
+        """Check the parameters before a fit (clear errors); returns the hidden sizes."""
+
+        def integer(v) -> bool:
+            return isinstance(v, numbers.Integral) and not isinstance(v, bool)
+
+        hs = self.hidden_layer_sizes
+        if isinstance(hs, (str, bytes)) or np.ndim(hs) != 1 or len(hs) == 0:
+            raise ValueError(
+                f"hidden_layer_sizes must be a non-empty sequence of positive integers "
+                f"(e.g. (20, 20)), got {hs!r}"
+            )
+        if not all(integer(h) and h >= 1 for h in hs):
+            raise ValueError(f"hidden_layer_sizes must be positive integers, got {tuple(hs)}")
+        for name in ("hidden_activation", "output_activation"):
+            act = getattr(self, name)
+            if act not in ACTIVATIONS:
+                raise ValueError(f"{name} {act!r} is not one of {', '.join(ACTIVATIONS)}")
+        for name, low in (("max_epochs", 0), ("max_fail", 1)):
+            v = getattr(self, name)
+            if not integer(v) or v < low:
+                raise ValueError(f"{name} must be an integer >= {low}, got {v!r}")
+        rs = self.random_state
+        if rs is not None and not (integer(rs) and rs >= 0):
+            raise ValueError(f"random_state must be None or an integer >= 0, got {rs!r}")
+        tr = tuple(self.target_range)
+        if len(tr) != 2 or not all(isinstance(v, numbers.Real) and math.isfinite(v) for v in tr):
+            raise ValueError(f"target_range must be 2 finite numbers, got {self.target_range!r}")
+        problem = output_range_problem(self.output_activation, float(tr[0]), float(tr[1]))
+        if problem:
+            raise ValueError(problem)
+        ls = self.length_scale
+        if not (isinstance(ls, numbers.Real) and math.isfinite(ls) and ls > 0):
+            raise ValueError(f"length_scale must be a cell side > 0 in metres, got {ls!r}")
+        return tuple(int(h) for h in hs)
+
     def _inputs(self, X, fitting: bool) -> np.ndarray:
         cols = getattr(X, "columns", None)
         if cols is not None and not fitting and hasattr(self, "feature_names_"):
             names = [str(c) for c in cols]
-            if set(self.feature_names_) <= set(names):
+            missing = [f for f in self.feature_names_ if f not in names]
+            named = hasattr(self, "feature_names_in_") or self.feature_names is not None
+            if not missing:
                 X = X[list(self.feature_names_)]
+            elif named:
+                # fitted on named columns: taking these by position would silently mix inputs
+                raise ValueError(
+                    f"X lacks the feature column(s) {', '.join(missing)} the model was fitted "
+                    f"on (columns given: {', '.join(names)})"
+                )
         A = np.asarray(X, dtype=np.float64)
         if A.ndim != 2 or A.shape[0] == 0:
             raise ValueError(f"X must be a non-empty 2-D array (N, n_features), got {A.shape}")
@@ -198,6 +244,9 @@ class DragNetRegressor(RegressorMixin, BaseEstimator):
         from ._jacobian import TorchNet
 
         t0 = time.perf_counter()
+        hidden = self._check_params()
+        if hasattr(self, "feature_names_in_"):  # from an earlier fit on named columns
+            del self.feature_names_in_
         A = self._inputs(X, fitting=True)
         t = np.asarray(y, dtype=np.float64).reshape(-1)
         if t.shape[0] != A.shape[0]:
@@ -219,9 +268,6 @@ class DragNetRegressor(RegressorMixin, BaseEstimator):
             names = tuple(f"x{i}" for i in range(nf))
         if len(names) != nf:
             raise ValueError(f"{len(names)} feature names for {nf} input columns")
-        hidden = tuple(int(h) for h in self.hidden_layer_sizes)
-        if not hidden or min(hidden) < 1:
-            raise ValueError(f"hidden_layer_sizes must be positive, got {self.hidden_layer_sizes}")
         sizes = (nf, *hidden, 1)
         acts = (self.hidden_activation,) * len(hidden) + (self.output_activation,)
         opts = self._options()
@@ -338,6 +384,12 @@ class DragNetRegressor(RegressorMixin, BaseEstimator):
         split = None
         if case_ids is not None:
             case_ids = tuple(case_ids)
+            n_fit = int(self.train_idx_.size + self.val_idx_.size + self.test_idx_.size)
+            if len(case_ids) != n_fit:
+                raise ValueError(
+                    f"case_ids must have one entry per row given to fit ({n_fit}), "
+                    f"got {len(case_ids)}"
+                )
             split = self.split_labels(len(case_ids))
             if np.any(split < 0):
                 raise ValueError("case_ids must have one entry per row given to fit")

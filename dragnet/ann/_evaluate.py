@@ -15,6 +15,7 @@ hides, the small ones and the SC-only large ones. Empty bands are left out.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Mapping, Sequence
 from dataclasses import asdict, dataclass
 
@@ -182,6 +183,13 @@ def _set_eval(name, y, preds, dod, edges) -> SetEvaluation:
 
 def _predictions(model, data):
     cols = data.columns
+    if not math.isclose(data.length_scale, model.length_scale, rel_tol=1e-9):
+        # the offset inputs are lengths in the model's cell side: another L would feed it
+        # inputs on another scale without any sign of it
+        raise ValueError(
+            f"{data.path}: cell side L = {data.length_scale:g} m, but the model's offsets refer "
+            f"to L = {model.length_scale:g} m"
+        )
     missing = [c for c in ("cgm_v", "cgm_s", "d_over_D") if c not in cols]
     if missing:
         raise ValueError(f"{data.path}: missing columns {', '.join(missing)} for the evaluation")

@@ -42,7 +42,7 @@ from pathlib import Path
 import numpy as np
 
 from ._mapping import TARGET_TRANSFORMS, MinMaxMap, inverse_transform_target
-from ._network import ACTIVATIONS, forward
+from ._network import ACTIVATIONS, forward, output_range_problem
 
 __all__ = [
     "FORMAT",
@@ -369,6 +369,9 @@ class DragModel:
         history = None
         hkeys = [k for k in a if k.startswith("history_")]
         if hkeys:
+            bad = [k for k in hkeys if np.asarray(a[k]).dtype.kind not in "fi"]
+            if bad:
+                raise ModelFileError(f"'history_*' arrays must be numeric, not {', '.join(bad)}")
             history = {k[len("history_") :]: np.asarray(a[k], dtype=np.float64) for k in hkeys}
             lens = {v.shape for v in history.values()}
             if len(lens) != 1 or len(next(iter(lens))) != 1:
@@ -422,6 +425,12 @@ def _consistency_problems(m: DragModel) -> list[str]:
         out.append(f"input_min/input_max must have shape ({n},)")
     if m.target_transform not in TARGET_TRANSFORMS:
         out.append(f"unknown target transform {m.target_transform!r}")
+    if m.activations:
+        problem = output_range_problem(
+            m.activations[-1], float(m.target_map.ymin), float(m.target_map.ymax)
+        )
+        if problem:
+            out.append(problem)
     if not (math.isfinite(m.length_scale) and m.length_scale > 0):
         out.append(f"length_scale must be > 0, got {m.length_scale}")
     if (m.case_ids is None) != (m.split is None) or (

@@ -15,6 +15,7 @@ import numpy as np
 __all__ = [
     "ACTIVATIONS",
     "ACTIVE_RANGE",
+    "OUTPUT_RANGE",
     "Layer",
     "forward",
     "n_parameters",
@@ -41,6 +42,21 @@ ACTIVATIONS = {"tanh": np.tanh, "logistic": _logistic, "linear": _linear}
 #: Active input range of each activation (MATLAB's ``active`` of tansig/logsig/purelin),
 #: used by the Nguyen–Widrow initialisation.
 ACTIVE_RANGE = {"tanh": (-2.0, 2.0), "logistic": (-4.0, 4.0), "linear": (-1.0, 1.0)}
+
+#: Open range of the values each activation can output: a target mapped to its ends or beyond
+#: can never be reached (the output weights would grow without bound).
+OUTPUT_RANGE = {"tanh": (-1.0, 1.0), "logistic": (0.0, 1.0), "linear": (-np.inf, np.inf)}
+
+
+def output_range_problem(activation: str, lo: float, hi: float) -> str | None:
+    """Why a target mapped to ``[lo, hi]`` does not fit the output ``activation`` (or None)."""
+    a, b = OUTPUT_RANGE.get(activation, (-np.inf, np.inf))
+    if a < lo < hi < b:
+        return None
+    return (
+        f"target range ({lo:g}, {hi:g}) must lie strictly inside the ({a:g}, {b:g}) "
+        f"that a {activation} output can reach"
+    )
 
 
 def forward(layers: Sequence[Layer], activations: Sequence[str], x: np.ndarray) -> np.ndarray:
