@@ -109,6 +109,8 @@ def _plot(path, t, v, v_exact, v_t, tau):
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
+    from dragnet._io import save_figure
+
     fig, ax = plt.subplots(figsize=(5, 3.5))
     ax.plot(t * 1e3, v * 1e3, "o", ms=3, label="YADE + dragnet Stokes law")
     ax.plot(t * 1e3, v_exact * 1e3, "-", lw=1, label=r"$v_t(1-e^{-t/\tau})$")
@@ -118,7 +120,7 @@ def _plot(path, t, v, v_exact, v_t, tau):
     ax.set_title(f"falling sphere, τ = {tau * 1e3:.3g} ms")
     ax.legend()
     fig.tight_layout()
-    fig.savefig(path, dpi=120)
+    save_figure(fig, path, dpi=120)
     plt.close(fig)
 
 
@@ -136,6 +138,21 @@ def main(argv=None) -> int:
     p.add_argument("--tol", type=float, default=1e-3, help="exit 1 if the error exceeds this")
     p.add_argument("--json", action="store_true", help="print one JSON object on stdout")
     args = p.parse_args(argv)
+    checks = [
+        ("--d", args.d > 0, "> 0 m"),
+        ("--rho-s", args.rho_s > args.rho_w, "> --rho-w (the sphere must sink)"),
+        ("--rho-w", args.rho_w > 0, "> 0 kg/m³"),
+        ("--mu", args.mu > 0, "> 0 Pa·s"),
+        ("--g", args.g > 0, "> 0 m/s²"),
+        # explicit Euler of dv/dt = g' - v/tau: stable for dt < 2 tau
+        ("--dt-factor", 0 < args.dt_factor < 2, "in (0, 2)"),
+        ("--duration", args.duration > 0, "> 0"),
+        ("--samples", args.samples >= 1, ">= 1"),
+    ]
+    for opt, ok, rule in checks:
+        if not (ok and math.isfinite(getattr(args, opt[2:].replace("-", "_")))):
+            value = getattr(args, opt[2:].replace("-", "_"))
+            p.error(f"{opt}={value:g} must be {rule}")
     s = run(args)
     if args.json:
         print(json.dumps(s))

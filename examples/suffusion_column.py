@@ -34,6 +34,7 @@ from __future__ import annotations
 
 import argparse
 import csv
+import io
 import json
 import math
 import sys
@@ -42,6 +43,8 @@ from dataclasses import asdict, dataclass
 from pathlib import Path
 
 import numpy as np
+
+from dragnet._io import atomic_write_text, save_figure
 
 
 @dataclass
@@ -69,6 +72,30 @@ class Config:
     g: float = 9.81
     rho_w: float = 1000.0
     mu: float = 1e-3
+
+    def __post_init__(self):
+        checks = [
+            ("nx", self.nx >= 1, ">= 1"),
+            ("ny", self.ny >= 1, ">= 1"),
+            ("nz", self.nz >= 2, ">= 2"),
+            ("D", self.D > 0, "> 0 m"),
+            ("d", 0 < self.d < self.D, "in (0, D)"),
+            ("fines_fraction", 0 < self.fines_fraction < 1 - math.pi / 6, "in (0, 0.476)"),
+            ("rho_w", self.rho_w > 0, "> 0 kg/m³"),
+            ("rho_s", self.rho_s > self.rho_w, "> rho_w"),
+            ("n_cells", self.n_cells >= 1, ">= 1"),
+            # the outlet is at the bottom: the seepage must be downward (or none)
+            ("gradient", self.gradient >= 0, ">= 0 (downward seepage)"),
+            ("every", self.every >= 1, ">= 1"),
+            ("duration", self.duration > 0, "> 0 s"),
+            ("dt_safety", 0 < self.dt_safety <= 1, "in (0, 1]"),
+            ("log_every", self.log_every >= 1, ">= 1"),
+            ("g", self.g > 0, "> 0 m/s²"),
+            ("mu", self.mu > 0, "> 0 Pa·s"),
+        ]
+        for name, ok, rule in checks:
+            if not ok:
+                raise ValueError(f"{name} = {getattr(self, name)} must be {rule}")
 
 
 DEMO = {"nx": 2, "ny": 2, "nz": 8, "duration": 0.15}
@@ -215,7 +242,19 @@ def run(cfg: Config, law: str, out: Path) -> dict:
     n_rem, n_er = len(remaining), len(eroded)
     mass_rem = math.fsum(b.state.mass for b in remaining)
     mass_er = math.fsum(e[2] for e in eroded)
-    z_rem = np.array([b.state.pos[2] for b in remaining])
+    p_rem = np.array([tuple(b.state.pos) for b in remaining]).reshape(-1, 3)
+    z_rem = p_rem[:, 2]
+    # a remaining fine must still be in the column: between the walls, neither far below the
+    # outlet (erased at most `every` steps after passing it) nor thrown out at the top
+    r = cfg.d / 2
+    in_domain = (
+        (p_rem[:, 0] >= -r)
+        & (p_rem[:, 0] <= L + r)
+        & (p_rem[:, 1] >= -r)
+        & (p_rem[:, 1] <= Ly + r)
+        & (z_rem >= z_out - cfg.D)
+        & (z_rem <= H + cfg.D)
+    )
 
     out.mkdir(parents=True, exist_ok=True)
     csv_path, png_path = out / "suffusion.csv", out / "suffusion.png"
@@ -224,10 +263,11 @@ def run(cfg: Config, law: str, out: Path) -> dict:
         + [f"porosity_cell{c}" for c in range(m)]
         + [f"head_gradient_cell{c}" for c in range(m)]
     )
-    with open(csv_path, "w", newline="") as fh:
-        wr = csv.writer(fh)
-        wr.writerow(header)
-        wr.writerows(rows)
+    buf = io.StringIO()
+    wr = csv.writer(buf)
+    wr.writerow(header)
+    wr.writerows(rows)
+    atomic_write_text(csv_path, buf.getvalue())  # never a half-written CSV under its name
     _plot(png_path, np.array(rows, dtype=float), m, mass0, law, z_edges)
 
     st = coupling.stats
@@ -239,6 +279,7 @@ def run(cfg: Config, law: str, out: Path) -> dict:
         "eroded_count": n_er,
         "remaining_count": n_rem,
         "remaining_in_column": int(np.sum(z_rem >= 0)),
+        "remaining_in_domain": int(np.sum(in_domain)),
         "initial_mass_kg": mass0,
         "eroded_mass_kg": mass_er,
         "remaining_mass_kg": mass_rem,
@@ -293,7 +334,7 @@ def _plot(path, rows, m, mass0, law, z_edges):
     a2.set_title("porosity per cell (dashed: skeleton)")
     a2.legend(fontsize=7)
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
+    save_figure(fig, path, dpi=110)
     plt.close(fig)
 
 
@@ -319,7 +360,10 @@ def main(argv=None) -> int:
     ]:
         if getattr(args, name) is not None:
             kw[key] = getattr(args, name)
-    cfg = Config(**kw)
+    try:
+        cfg = Config(**kw)
+    except ValueError as err:
+        p.error(str(err))
     try:
         s = run(cfg, args.law, Path(args.out))
     except ImportError as err:

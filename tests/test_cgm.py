@@ -92,6 +92,8 @@ def test_specific_surface_binary_matches_direct_sum():
         (lambda: cgm_v_drag(1.0, 1.0, 1.2), r"porosity must be in \[0, 1\)"),
         (lambda: kozeny_carman_conductivity(0.4, 0.0, 2500.0), "specific_surface"),
         (lambda: darcy_total_drag(1.0, 1.0, 0.0), "conductivity must be > 0"),
+        (lambda: kozeny_carman_conductivity(0.4, 10.0, 2500.0, A=-1.0), "A = -1.0 must be > 0"),
+        (lambda: kozeny_carman_conductivity(0.0, 10.0, 2500.0), r"in \(0, 1\).*got 0.0"),
     ],
 )
 def test_bad_inputs(call, match):

@@ -238,3 +238,65 @@ def test_mirror_and_periodic_images_continue_an_sc_lattice():
     assert len(p) == len(lat)
     np.testing.assert_allclose(np.unique(p[:, 0]), [-0.5 * D, 2.5 * D])
     assert len(MirrorImages(0.0, 2 * D, axes=(0,), margin=0.4 * D)(lat, r)[0]) == 0
+
+
+def test_network_law_with_images_equals_predict_drag_on_the_augmented_set():
+    from dragnet.coupling import MirrorImages, UniformFlow
+    from dragnet.dem_hook import predict_drag
+
+    D, d = 3e-3, 0.3e-3
+    coarse = sc_lattice(2, 2, 3, D)
+    rng = np.random.default_rng(4)
+    # fines at the pore centres (clear of the coarse spheres), jittered
+    pores = (sc_lattice(1, 1, 2, D) + D / 2)[:, None, :] + rng.uniform(-0.1, 0.1, (2, 3, 3)) * D
+    fines = np.vstack([pores.reshape(-1, 3), [[0.2 * D, D, 1.5 * D]]])  # one near a wall
+    pos = np.vstack([coarse, fines])
+    r = np.r_[np.full(len(coarse), D / 2), np.full(len(fines), d / 2)]
+    dyn = np.arange(len(coarse), len(pos))[::-1]  # not in row order: rows picked by index
+    flow = UniformFlow(driving_gradient=(0.0, 0.0, -2e3))
+    images = MirrorImages((0.0, 0.0), (2 * D, 2 * D), axes=(0, 1), margin=1.5 * D)
+    ff = FluidForces("network", flow=flow, images=images, buoyancy=False)
+    f = ff(pos, r, dyn)
+    p_img, r_img, _ = images(pos, r)
+    p_all, r_all = np.vstack([pos, p_img]), np.r_[r, r_img]
+    grad = np.broadcast_to(flow.driving_gradient, p_all.shape)
+    ref = predict_drag(p_all, r_all, grad, targets=dyn)[dyn]
+    assert f.shape == (len(dyn), 3) and len(p_img) > 0
+    np.testing.assert_array_equal(f, ref)
+    # the images matter: without them the fine next to the wall sees another box
+    bare = FluidForces("network", flow=flow, buoyancy=False)(pos, r, dyn)
+    assert not np.allclose(bare[0], f[0], rtol=1e-3)
+    assert np.all(f[:, 2] > 0)  # along −(∇P − ρ_w g), the flow direction
+
+
+@pytest.mark.parametrize(
+    "call, match",
+    [
+        (lambda: FluidForces("cgm_s", rho_w=0.0), "rho_w = 0.0 must be > 0"),
+        (lambda: FluidForces("cgm_s", mu=-1e-3), "mu = -0.001 must be > 0"),
+        (lambda: FluidForces("cgm_s", force_scale=float("nan")), "force_scale = nan"),
+        (lambda: FluidForces("cgm_s", gravity=(0, 0, float("inf"))), "gravity"),
+        (lambda: bin_spheres([0.0, 1.0], 1.0, [0.0], [-1e-3], 2500.0), "row 0, -0.001"),
+        (lambda: bin_spheres([0.0, 0.0], 1.0, [0.0], [1e-3], 2500.0), r"got \[0. 0.\]"),
+    ],
+)
+def test_coupling_inputs_are_checked_with_the_value(call, match):
+    with pytest.raises(ValueError, match=match):
+        call()
+
+
+@pytest.mark.parametrize(
+    "kw, match",
+    [
+        (dict(rho_s=0.0), "rho_s = 0.0 must be > 0"),
+        (dict(A=-2.0), "A = -2.0 must be > 0"),
+        (dict(axis=3), "axis = 3 must be 0, 1 or 2"),
+        (dict(cross_section=0.0), "cross_section = 0.0"),
+    ],
+)
+def test_seepage_column_checks_its_parameters(kw, match):
+    from dragnet.coupling import SeepageColumn
+
+    args = dict(cross_section=1e-4, rho_s=2500.0) | kw
+    with pytest.raises(ValueError, match=match):
+        SeepageColumn([0.0, 0.01], args.pop("cross_section"), 0.0, 0.01, **args)

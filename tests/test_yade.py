@@ -102,8 +102,22 @@ def test_drag_coupling_adapter(tmp_path):
             cp.erase([b])
             O.step(); O.step(); O.step()
             out["dyn_after"] = cp.dynamic_ids.tolist()
-            out["erased"] = cp.erased
+            out["erased"] = list(cp.erased)
             out["last_forces_shape"] = list(cp.last_forces.shape)
+            # behind the adapter's back: one body erased, one appended (the same count)
+            O.bodies.erase(c)
+            d = O.bodies.append(u.sphere((3, 0, 0), 1e-4, material=m_s))
+            O.step(); O.step(); O.step()
+            out["spheres_swapped"] = cp.sphere_ids.tolist()
+            out["permF_d"] = list(O.forces.permF(d))
+            out["pos_d"] = cp.last_positions[-1].tolist()
+            try:
+                cp.erase([d, -1, 99, c])
+                out["erase_err"] = ""
+            except ValueError as e:
+                out["erase_err"] = str(e)
+            out["dyn_erased"] = cp.dynamic_ids.tolist()
+            out["live"] = [bb.id for bb in O.bodies]
             cp.uninstall()
             out["n_engines"] = len(O.engines)
             out["t"] = O.time
@@ -120,7 +134,7 @@ def test_drag_coupling_adapter(tmp_path):
         )
     )
     s = last_json(run_py([script]))
-    assert s["calls"] == [0, 3, 6, 9, 12]  # initRun runs iteration 0, then every 3
+    assert s["calls"] == [0, 3, 6, 9, 12, 15]  # initRun runs iteration 0, then every 3
     assert s["runner"] == [3, True] and s["first"] == "PyRunner"
     assert s["dyn"] == [0, 1] and s["spheres"] == [0, 1, 2]
     t = 10 * 1e-5
@@ -135,6 +149,12 @@ def test_drag_coupling_adapter(tmp_path):
     assert m_b > 0 and s["stats_calls"] == 4
     assert s["read_axes"] == [0, 1, 2] and s["pos"][2] == [2, 0, 0]
     assert s["dyn_after"] == [0] and s["erased"] == [1] and s["last_forces_shape"] == [1, 3]
+    # an erase plus an append keep the count; the adapter notices and forces the new body
+    assert s["spheres_swapped"] == [0, 3] and s["pos_d"] == pytest.approx([3, 0, 0], abs=1e-6)
+    assert s["permF_d"][0] == pytest.approx(1e-9, rel=1e-12)
+    # ids that are not live bodies are named (YADE itself segfaults on erase(-1)); d is erased
+    assert s["erase_err"] == "cannot erase bodies [-1, 99, 2]: no such bodies in the scene"
+    assert s["dyn_erased"] == [0] and s["live"] == [0]
     assert s["n_engines"] == 2
     assert s["ff_same"] and "FluidForces arguments ['mu']" in s["ff_err"]
 
@@ -151,6 +171,8 @@ def _check_suffusion(s, out, min_rows=5):
     assert n0 > 1000
     assert s["count_balance"] == 0
     assert s["eroded_count"] + s["remaining_count"] == n0
+    # "remaining" means still in the column, not lost through a wall or the top
+    assert s["remaining_in_domain"] == s["remaining_count"]
     assert s["mass_balance_rel"] == 0  # one fsum over eroded + remaining fines
     assert s["eroded_mass_kg"] + s["remaining_mass_kg"] == pytest.approx(
         s["initial_mass_kg"], rel=1e-12

@@ -11,6 +11,8 @@ from pathlib import Path
 
 import numpy as np
 
+from dragnet._io import save_figure
+
 from ._evaluate import BAND_EDGES, PREDICTORS, SetEvaluation, relative_error
 
 __all__ = ["plot_parity", "plot_training_curve", "plot_band_errors"]
@@ -32,8 +34,7 @@ def _save(fig, path) -> Path:
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.tight_layout()
-    fig.savefig(path, format="png")
-    return path
+    return save_figure(fig, path)
 
 
 def plot_parity(s: SetEvaluation, path, title: str | None = None) -> Path:

@@ -6,6 +6,9 @@ al. 2019, *Transport in Porous Media*; Chapters 3–4 the coupled erosion model)
 
 from __future__ import annotations
 
+import math
+import warnings
+
 import numpy as np
 
 __all__ = [
@@ -205,8 +208,11 @@ def kozeny_carman_conductivity(
     k = n³ / (C_KC (1 − n)² S_v²) with S_v = ρ_s S_s the surface per solid volume and
     C_KC = 5, gives ``A = g / (μ ρ_w C_KC)`` ≈ 1.96 for water at 20 °C: the default.
     Chapter 3 of the thesis quotes K = 1.34e-3 m/s for its fine layer (n = 0.37, d = 0.346 mm,
-    ρ_s = 2500 kg/m³), which corresponds to A = 10^0.5 ≈ 3.16 (Chapuis & Aubertin's constant);
-    the range 0.29–0.51 quoted with eq. 4.8 is in other units.
+    ρ_s = 2500 kg/m³), which corresponds to A = 10^0.5 ≈ 3.16 (Chapuis & Aubertin's constant).
+    The range 0.29–0.51 quoted with eq. 4.8 is that of log₁₀ A: eq. 2.11 of the thesis writes
+    the same law as log K = A_c + log[n³ / ((1 − n)² S_s² D_R²)], so A = 10^A_c ≈ 1.95–3.24.
+    An ``A`` below 1 is most likely A_c passed for A (K 5–8 times too small) and is warned
+    about.
 
     Parameters
     ----------
@@ -217,18 +223,30 @@ def kozeny_carman_conductivity(
     rho_s : float
         Solid density [kg/m³] (D_R = ρ_s / ρ_w).
     A : float, optional
-        Empirical factor [m⁵ s⁻¹ kg⁻²]; default g / (5 μ ρ_w).
+        Empirical factor [m⁵ s⁻¹ kg⁻²], > 0 (10^A_c, typically 1.95–3.24); default
+        g / (5 μ ρ_w).
     rho_w, mu, g : float
         Water density [kg/m³], viscosity [Pa·s], gravity [m/s²].
     """
     n = _check_porosity(porosity)
     if np.any(n <= 0):
-        raise ValueError("porosity must be > 0 for a Kozeny–Carman conductivity")
+        raise ValueError(
+            f"porosity must be in (0, 1) for a Kozeny–Carman conductivity, got {porosity!r}"
+        )
     ss = np.asarray(specific_surface, dtype=float)
     if np.any(~(ss > 0)):
         raise ValueError(f"specific_surface must be > 0 m²/kg, got {specific_surface!r}")
     if A is None:
         A = g / (5.0 * mu * rho_w)
+    elif not (math.isfinite(A) and A > 0):
+        raise ValueError(f"A = {A!r} must be > 0 m⁵ s⁻¹ kg⁻² (10^A_c, typically 1.95–3.24)")
+    elif A < 1.0:
+        warnings.warn(
+            f"Kozeny–Carman A = {A:g} < 1: the thesis's 0.29–0.51 are log10(A) (eq. 2.11); "
+            f"A = 10^{A:g} = {10**A:.3g} is the factor of eq. 4.8",
+            UserWarning,
+            stacklevel=2,
+        )
     dr = rho_s / rho_w
     return A * n**3 / (dr**2 * ss**2 * (1 - n) ** 2)
 

@@ -17,6 +17,7 @@ from pathlib import Path
 
 import numpy as np
 
+from dragnet._io import save_figure
 from dragnet.unitcells import RESOLUTIONS
 
 from ._common import add_command, is_root, print_json, stdout_to_stderr
@@ -205,9 +206,7 @@ def _figure(path: Path, ev, arrays) -> None:
     ax.set_title("predict_drag on a BCC assembly")
     ax.legend()
     fig.tight_layout()
-    tmp = path.with_suffix(".tmp.png")
-    fig.savefig(tmp, dpi=110)
-    tmp.replace(path)
+    save_figure(fig, path, dpi=110)
 
 
 def run(args: argparse.Namespace) -> int:

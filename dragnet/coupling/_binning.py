@@ -147,14 +147,20 @@ def bin_spheres(z_edges, cross_section: float, z, r, rho_s: float) -> ColumnBins
         outside the column are not counted.
     """
     edges = np.asarray(z_edges, dtype=float)
-    if edges.ndim != 1 or len(edges) < 2 or np.any(np.diff(edges) <= 0):
-        raise ValueError("z_edges must be a 1-D increasing array of at least two elevations")
+    if edges.ndim != 1 or len(edges) < 2 or np.any(~(np.diff(edges) > 0)):
+        raise ValueError(
+            f"z_edges must be a 1-D increasing array of at least two elevations [m], got {edges}"
+        )
     if not cross_section > 0:
         raise ValueError(f"cross_section must be > 0 m², got {cross_section!r}")
     z = np.asarray(z, dtype=float).ravel()
     r = np.broadcast_to(np.asarray(r, dtype=float), z.shape)
-    if np.any(~(r >= 0)):
-        raise ValueError("radii must be >= 0")
+    bad = ~(r >= 0) | ~np.isfinite(r)
+    if np.any(bad):
+        i = int(np.flatnonzero(bad)[0])
+        raise ValueError(
+            f"radii must be finite and >= 0 m: {int(bad.sum())} are not (first: row {i}, {r[i]!r})"
+        )
     m = len(edges) - 1
     vol = np.zeros(m)
     surf = np.zeros(m)

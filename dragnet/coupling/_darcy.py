@@ -29,7 +29,9 @@ __all__ = ["DarcyColumn", "DarcySolution", "layered_column_head", "solve_darcy_c
 def _check_edges(z_edges) -> np.ndarray:
     edges = np.asarray(z_edges, dtype=float)
     if edges.ndim != 1 or len(edges) < 2 or np.any(~(np.diff(edges) > 0)):
-        raise ValueError("z_edges must be a 1-D increasing array of at least two elevations")
+        raise ValueError(
+            f"z_edges must be a 1-D increasing array of at least two elevations [m], got {edges}"
+        )
     return edges
 
 

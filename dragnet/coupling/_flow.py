@@ -11,6 +11,8 @@ A provider has ``local(positions) -> LocalFlow`` and, optionally, ``update(posit
 
 from __future__ import annotations
 
+import math
+import numbers
 from dataclasses import dataclass
 
 import numpy as np
@@ -137,6 +139,21 @@ class SeepageColumn:
         self.cross_section = float(cross_section)
         self.rho_s, self.A, self.rho_w, self.mu, self.g = float(rho_s), A, rho_w, mu, g
         self.axis = int(axis)
+
+        def positive(v) -> bool:
+            return isinstance(v, numbers.Real) and math.isfinite(v) and v > 0
+
+        for name, value, ok, rule in (
+            ("cross_section", cross_section, positive(self.cross_section), "> 0 m²"),
+            ("rho_s", rho_s, positive(self.rho_s), "> 0 kg/m³"),
+            ("rho_w", rho_w, positive(rho_w), "> 0 kg/m³"),
+            ("mu", mu, positive(mu), "> 0 Pa·s"),
+            ("g", g, positive(g), "> 0 m/s²"),
+            ("A", A, A is None or positive(A), "> 0 (None: the default)"),
+            ("axis", axis, self.axis in (0, 1, 2), "0, 1 or 2"),
+        ):
+            if not ok:
+                raise ValueError(f"SeepageColumn: {name} = {value!r} must be {rule}")
         self.darcy = DarcyColumn(
             self.z_edges, head_bottom, head_top, refine=refine, gamma_w=rho_w * g
         )

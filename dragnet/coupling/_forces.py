@@ -8,7 +8,10 @@ Drag laws (``law=`` of :class:`FluidForces` and of :class:`dragnet.dem_hook.yade
 ``"cgm_v"``
     Coarse-grid drag shared by volume (eqs. 3.11, 4.4, 5.9):
     :math:`\mathbf F_i = -(\nabla P - \rho_w\mathbf g) V_i / (1 - n)`, n the porosity of the
-    particle's cell.
+    cell holding the particle's centre. Porosity counts each piece of a sphere in its own
+    cell, but the drag gives a sphere that straddles a cell boundary the gradient and porosity
+    of its centre's cell: the drags of a cell add up to eq. 4.3's
+    :math:`-(\nabla P - \rho_w\mathbf g) V_{cell}` exactly only when no sphere straddles.
 ``"cgm_s"``
     Shared by surface (eq. 5.12):
     :math:`\mathbf F_i = -(\nabla P - \rho_w\mathbf g) A_i / (\rho_s (1 - n) S_s)`.
@@ -185,6 +188,16 @@ class FluidForces:
         self.buoyancy = bool(buoyancy)
         self.rho_w, self.mu = float(rho_w), float(mu)
         self.force_scale = float(force_scale)
+        for name, ok, rule in (
+            ("rho_w", self.rho_w > 0, "> 0 kg/m³"),
+            ("mu", self.mu > 0, "> 0 Pa·s"),
+            ("force_scale", self.force_scale > 0, "> 0"),
+        ):
+            value = getattr(self, name)
+            if not (ok and np.isfinite(value)):
+                raise ValueError(f"FluidForces: {name} = {value!r} must be {rule}")
+        if not np.all(np.isfinite(self.gravity)):
+            raise ValueError(f"FluidForces: gravity = {self.gravity.tolist()} must be finite")
         self.model = model
         self.predict_kwargs = dict(predict_kwargs or {})
         self.images = images

@@ -15,12 +15,12 @@ import json
 import math
 import os
 import socket
-import tempfile
 import time
 import traceback
 from datetime import UTC, datetime
 from pathlib import Path
 
+from dragnet._io import atomic_write_bytes
 from dragnet.unitcells import RESOLUTIONS, GridCase, MeshParams, UnitCell
 
 from ._schema import COLUMNS, RECORD_VERSION
@@ -228,41 +228,6 @@ def _canonical(rec: dict) -> bytes:
 def record_checksum(rec: dict) -> str:
     """SHA-256 (hex) of the canonical JSON of ``rec`` without its ``checksum`` key."""
     return hashlib.sha256(_canonical(rec)).hexdigest()
-
-
-def _fsync_dir(path: Path) -> None:
-    try:
-        fd = os.open(path, os.O_RDONLY)
-    except OSError:
-        return
-    try:
-        os.fsync(fd)
-    except OSError:
-        pass
-    finally:
-        os.close(fd)
-
-
-def atomic_write_bytes(path: str | os.PathLike, data: bytes) -> Path:
-    """Write ``data`` to ``path`` atomically: temp file in the same folder, fsync, replace."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "wb") as f:
-            f.write(data)
-            f.flush()
-            os.fsync(f.fileno())
-        os.chmod(tmp, 0o644)
-        os.replace(tmp, path)
-    except BaseException:
-        try:
-            os.unlink(tmp)
-        except OSError:
-            pass
-        raise
-    _fsync_dir(path.parent)
-    return path
 
 
 def write_record(records_dir: str | os.PathLike, rec: dict) -> Path:

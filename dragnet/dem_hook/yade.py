@@ -28,10 +28,13 @@ from __future__ import annotations
 import contextlib
 import io
 import itertools
+import logging
 import time
 from collections.abc import Callable, Iterable
 
 import numpy as np
+
+log = logging.getLogger(__name__)
 
 __all__ = ["DragCoupling", "import_yade", "engine_of"]
 
@@ -120,6 +123,17 @@ class DragCoupling:
                     "set them on the FluidForces"
                 )
             self.forces = law
+            newton = engine_of("NewtonIntegrator")
+            if (
+                newton is not None
+                and law.buoyancy
+                and not np.allclose(tuple(newton.gravity), law.gravity, rtol=1e-12, atol=0)
+            ):
+                log.warning(
+                    "the FluidForces' buoyancy uses gravity %s, the NewtonIntegrator %s",
+                    tuple(law.gravity.tolist()),
+                    tuple(newton.gravity),
+                )
         else:
             if fluid.get("gravity") is None:
                 newton = engine_of("NewtonIntegrator")
@@ -155,8 +169,15 @@ class DragCoupling:
     # -- bodies ---------------------------------------------------------------------------
 
     def refresh(self) -> None:
-        """Re-read the bodies (ids, radii, flags); call after adding bodies yourself."""
+        """Re-read the bodies (ids, radii, flags).
+
+        Called by :meth:`read_positions` when the scene's bodies changed: the number of live
+        bodies or the container's size, which every ``O.bodies.append`` increases (YADE gives
+        a new body the id ``len(O.bodies)``; erasing leaves a hole). Call it yourself after
+        ``O.bodies.insertAtId``, which can refill a hole unnoticed.
+        """
         y = self._yade
+        self._container_len = len(y.O.bodies)
         sphere_cls = y.wrapper.Sphere
         ids, rad, dyn = [], [], []
         for b in y.O.bodies:
@@ -209,20 +230,32 @@ class DragCoupling:
         return self._dyn_ids
 
     def erase(self, ids: Iterable[int]) -> None:
-        """Erase bodies from the scene (zeroing their permanent force first) and forget them."""
+        """Erase bodies from the scene (zeroing their permanent force first) and forget them.
+
+        Raises ``ValueError`` naming the ids that are not bodies of the scene (the others are
+        erased).
+        """
         ids = [int(i) for i in ids]
         if not ids:
             return
         o = self._yade.O
+        missing = []
+        n = len(o.bodies)
         for i in ids:
-            o.forces.setPermF(i, (0.0, 0.0, 0.0))  # an erased id may be reused by YADE
-            o.bodies.erase(i)
+            # only live ids reach erase: YADE 2023.02 segfaults on erase(-1) or erase(2**31-1)
+            if 0 <= i < n and o.bodies[i] is not None and o.bodies.erase(i):
+                o.forces.setPermF(i, (0.0, 0.0, 0.0))  # an erased id may be reused by YADE
+            else:
+                missing.append(i)
+        ids = [i for i in ids if i not in missing]
         keep = ~np.isin(self._all_ids, ids)
         self._all_ids = self._all_ids[keep]
         self._radius = self._radius[keep]
         self._is_dyn = self._is_dyn[keep]
         self._derive()
         self.erased.extend(ids)
+        if missing:
+            raise ValueError(f"cannot erase bodies {missing}: no such bodies in the scene")
 
     # -- state ----------------------------------------------------------------------------
 
@@ -235,7 +268,8 @@ class DragCoupling:
         cd = y.utils.coordsAndDisplacements
         axes = self.read_axes
         cols = [cd(a)[0] for a in axes]
-        if len(cols[0]) != len(self._all_ids):  # bodies added or erased behind our back
+        # bodies added or erased behind our back (an erase and an append keep the count)
+        if len(cols[0]) != len(self._all_ids) or len(y.O.bodies) != self._container_len:
             self.refresh()
             cols = [cd(a)[0] for a in axes]
         pos = np.full((len(self._all_ids), 3), np.nan)
