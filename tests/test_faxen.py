@@ -73,3 +73,12 @@ def test_faxen_is_the_small_sphere_limit_of_fem():
         gaps.append(1 - faxen_drag("SC", d, c)[0] / fem)
     assert 0 < gaps[0] < 0.07
     assert 0.2 < gaps[0] / gaps[1] < 0.5  # ~1/3 for a first-order effect
+
+
+def test_a_given_field_must_be_of_the_packing_asked():
+    sc = load_field("SC")
+    with pytest.raises(ValueError, match="the given field is of SC, not of the packing 'FCC'"):
+        faxen_drag("FCC", 1e-4, [[0.005, 0.005, 0.005]], field=sc)
+    # the cached field is shared by every call: it cannot be written into
+    with pytest.raises(ValueError, match="read-only"):
+        sc.u_hat[0, 0, 0, 1] = 1.0

@@ -159,6 +159,28 @@ def test_mesh_params_reject_an_unknown_2d_algorithm_and_a_bad_precision():
     assert (mp.algorithm2d, mp.lc_integration_precision) == (6, 1e-9)
 
 
+@pytest.mark.parametrize(
+    "kw, match",
+    [
+        (dict(algorithm3d=99), r"algorithm3d=99 must be one of \[1, 3, 4, 7, 9, 10\]"),
+        (dict(algorithm3d="hxt"), "algorithm3d='hxt' must be one of"),
+        (dict(order=True), "order=True must be one of"),
+        (dict(threads=1.5), "threads=1.5 must be an integer >= 1"),
+        (dict(threads="2"), "threads='2' must be an integer >= 1"),
+        (dict(h_bulk=True), "h_bulk=True must be a finite number > 0"),
+    ],
+)
+def test_mesh_params_name_the_bad_value(kw, match):
+    with pytest.raises(ValueError, match=match):
+        MeshParams(**kw)
+
+
+def test_mesh_params_take_numpy_numbers():
+    mp = MeshParams(order=np.int64(2), h_bulk=np.float32(0.15), threads=np.int64(1))
+    assert mp == MeshParams(h_bulk=float(np.float32(0.15)))
+    assert type(mp.order) is int and type(mp.h_bulk) is float
+
+
 def test_fast_resolution_meshes_the_cell_with_fewer_cells_and_the_right_volume():
     from dragnet.unitcells import RESOLUTIONS, mesh_cell
 

@@ -131,6 +131,56 @@ def test_face_clearance_rule():
     UnitCell.from_params("BCC", d=1e-4, center=(0.005, 6e-5, 0.001))
     with pytest.raises(PlacementError, match="face 'inlet'.*face_clearance=2e-05"):
         UnitCell.from_params("BCC", d=1e-4, center=(0.005, 6e-5, 0.001), face_clearance=2e-5)
+    # by default half the clearance: a face is a mirror plane, the image is twice as far
+    assert CellParams("BCC", clearance=2e-5).face_clearance == 1e-5
+    UnitCell.from_params("BCC", d=1e-4, center=(0.005, 6.1e-5, 0.001), clearance=2e-5)
+    with pytest.raises(PlacementError, match="face 'inlet'.*face_clearance=1e-05"):
+        UnitCell.from_params("BCC", d=1e-4, center=(0.005, 5.9e-5, 0.001), clearance=2e-5)
+    UnitCell.from_params(
+        "BCC", d=1e-4, center=(0.005, 5.9e-5, 0.001), clearance=2e-5, face_clearance=0.0
+    )
+
+
+@pytest.mark.parametrize("packing", ["SC", "BCC", "FCC"])
+def test_nearest_and_overlapping_spheres_carry_in_cell_names(packing):
+    names = {s.name for s in UnitCell(CellParams(packing)).large}
+    rng = np.random.default_rng(3)
+    for c in rng.uniform(0, L, (40, 3)):
+        try:
+            cell = UnitCell.from_params(packing, d=1e-4, center=tuple(c))
+        except PlacementError as err:
+            # an overlap names a physical group (a sphere of the cell), not an image
+            if "overlaps large sphere" in str(err):
+                assert str(err).split("'")[1] in names, str(err)
+            continue
+        assert cell.nearest_large()[0] in names
+    # the sphere at (L, 0, 0) is sc_100, not the image sc_000(1, 0, 0)
+    cell = UnitCell.from_params("SC", d=1e-4, center=(0.0097, 0.0003, 0.0003))
+    assert cell.nearest_large()[0] == "sc_100"
+
+
+def test_table51_grid_refuses_another_cell_side():
+    with pytest.raises(ValueError, match="L=0.02: the Table 5.1 grid"):
+        table51_cases("SC", L=0.02)
+
+
+def test_geometry_arrays_are_read_only():
+    cell = UnitCell.from_params("SC", d=1e-3, center=(0.005, 0.005, 0.005))
+    with pytest.raises(ValueError, match="read-only"):
+        cell.large[0].center[0] = 0.5
+    with pytest.raises(ValueError, match="read-only"):
+        cell.necks[0].axis[0] = 0.0
+
+
+def test_build_refuses_point_contacts_without_necks():
+    from dragnet.unitcells._gmsh import build
+
+    # raised before gmsh is touched (no model needed)
+    with pytest.raises(ValueError, match="touch or nearly touch.*contact='none'"):
+        build(None, UnitCell(CellParams("SC", contact="none")))
+    near = touching_radius("SC") * (1 - 1e-9)  # no necks (not touching) but a 5e-12 m gap
+    with pytest.raises(ValueError, match="skeleton_radius below"):
+        build(None, UnitCell(CellParams("SC", skeleton_radius=near)))
 
 
 @pytest.mark.parametrize(

@@ -61,6 +61,14 @@ class SkeletonField:
     fluid: np.ndarray = field(repr=False)
     provenance: dict = field(default_factory=dict, repr=False, compare=False)
 
+    def __post_init__(self):
+        # shared through load_field's cache: a caller writing into it would change every
+        # later faxen_drag
+        for name in ("u_hat", "lap_hat", "fluid"):
+            a = np.array(getattr(self, name), copy=True)
+            a.setflags(write=False)
+            object.__setattr__(self, name, a)
+
     @property
     def n(self) -> int:
         """Grid nodes per direction."""
@@ -105,9 +113,14 @@ class SkeletonField:
         except ValueError as err:
             raise ValueError(f"{path}: {err}") from err
         n = out.u_hat.shape[0]
-        if out.u_hat.shape != (n, n, n, 3) or out.lap_hat.shape != out.u_hat.shape:
+        if (
+            out.u_hat.shape != (n, n, n, 3)
+            or out.lap_hat.shape != out.u_hat.shape
+            or out.fluid.shape != (n, n, n)
+        ):
             raise ValueError(
-                f"{path}: field arrays have shapes {out.u_hat.shape}, expected (n,n,n,3)"
+                f"{path}: field arrays have shapes {out.u_hat.shape}, {out.lap_hat.shape}, "
+                f"{out.fluid.shape}, expected (n, n, n, 3) twice and (n, n, n)"
             )
         return out
 

@@ -53,6 +53,8 @@ def faxen_drag(packing, d, centers, L: float = 0.01, field=None) -> np.ndarray:
     for p in np.unique(packs.astype(str)):
         sel = packs.astype(str) == p
         f = field if field is not None else load_field(p)
+        if f.packing != p:
+            raise ValueError(f"the given field is of {f.packing}, not of the packing {p!r} asked")
         s = f.L / L  # geometric scaling to the field's cell
         u, lap = f.interpolate(c[sel] * s)
         ds = d[sel] * s

@@ -72,6 +72,13 @@ def _check_packing(packing: str) -> str:
     return p
 
 
+def _readonly(a) -> np.ndarray:
+    """A read-only float copy (the cell's cached measures rest on its geometry)."""
+    a = np.array(a, dtype=float)
+    a.setflags(write=False)
+    return a
+
+
 def _positive_finite(name: str, value: float) -> float:
     try:
         v = float(value)
@@ -160,8 +167,11 @@ class CellParams:
     clearance : float
         Smallest allowed gap [m] between the small sphere and a large sphere (or a neck).
         A gap ≤ clearance is rejected, so 0 still rejects touching.
-    face_clearance : float
-        Smallest allowed gap [m] between the small sphere and a cell face.
+    face_clearance : float or None
+        Smallest allowed gap [m] between the small sphere and a cell face. A face is a mirror
+        plane in ``"cell"`` mode (the small sphere faces its image across it at twice the
+        gap), so the default ``None`` takes ``clearance / 2``: the same smallest gap to the
+        image as to a large sphere.
     """
 
     packing: str
@@ -171,7 +181,7 @@ class CellParams:
     contact: str = "neck"
     contact_size: float = 0.15
     clearance: float = 0.0
-    face_clearance: float = 0.0
+    face_clearance: float | None = None
 
     def __post_init__(self):
         object.__setattr__(self, "packing", _check_packing(self.packing))
@@ -193,9 +203,15 @@ class CellParams:
             raise ValueError(f"contact_size={self.contact_size!r} out of range (0, {hi}]")
         object.__setattr__(self, "contact_size", cs)
         for name in ("clearance", "face_clearance"):
-            v = float(getattr(self, name))
+            raw = getattr(self, name)
+            if raw is None and name == "face_clearance":
+                raw = 0.5 * self.clearance
+            try:
+                v = float(raw)
+            except (TypeError, ValueError):
+                raise ValueError(f"{name}={raw!r} must be a finite number >= 0") from None
             if not math.isfinite(v) or v < 0:
-                raise ValueError(f"{name}={getattr(self, name)!r} must be a finite number >= 0")
+                raise ValueError(f"{name}={raw!r} must be a finite number >= 0")
             object.__setattr__(self, name, v)
         if self.small is not None and not isinstance(self.small, SmallSphere):
             raise ValueError(f"small={self.small!r} must be a SmallSphere or None")
@@ -222,6 +238,9 @@ class LargeSphere:
     radius: float
     fraction: float
 
+    def __post_init__(self):
+        object.__setattr__(self, "center", _readonly(self.center))
+
 
 @dataclass(frozen=True)
 class Neck:
@@ -237,6 +256,10 @@ class Neck:
     radius: float
     height: float  # axial length from the contact plane to the sphere surface at the neck rim
     fraction: float  # fraction inside the cell
+
+    def __post_init__(self):
+        object.__setattr__(self, "point", _readonly(self.point))
+        object.__setattr__(self, "axis", _readonly(self.axis))
 
     @property
     def volume_outside_sphere(self) -> float:
@@ -327,17 +350,30 @@ class UnitCell:
         return self.small.diameter / self.D if self.small else float("nan")
 
     def _lattice(self, R: float) -> list[tuple[str, np.ndarray]]:
-        """Centres of the infinite lattice near the cell, each tagged with its in-cell name."""
+        """Centres of the infinite lattice near the cell, each tagged with its in-cell name.
+
+        A centre inside the cell (or on its boundary) carries the name of its sphere (the
+        physical group); only centres outside carry the shift of the sphere they image. The
+        order (which decides ties of :meth:`nearest_large`) is that of the first version.
+        """
         L = self.L
+        centres = _lattice_centres(self.packing, L)
+
+        def key(cc):
+            return tuple(np.round(cc / L * 1e6).astype(int))
+
+        own = {}
+        for name, c in centres:
+            own.setdefault(key(c), name)
         out, seen = [], set()
-        for name, c in _lattice_centres(self.packing, L):
+        for name, c in centres:
             for shift in product((-1, 0, 1), repeat=3):
                 cc = c + L * np.array(shift)
-                key = tuple(np.round(cc / L * 1e6).astype(int))
-                if key in seen:
+                k = key(cc)
+                if k in seen:
                     continue
-                seen.add(key)
-                out.append((name if shift == (0, 0, 0) else f"{name}{shift}", cc))
+                seen.add(k)
+                out.append((own.get(k, f"{name}{shift}"), cc))
         return out
 
     def _make_necks(self, R: float) -> list[Neck]:

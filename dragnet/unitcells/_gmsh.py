@@ -9,13 +9,14 @@ from __future__ import annotations
 
 import logging
 import math
+import numbers
 import time
 from dataclasses import dataclass, field, replace
 from itertools import combinations
 
 import numpy as np
 
-from ._cell import FACES, UnitCell
+from ._cell import FACES, UnitCell, touching_radius
 
 __all__ = [
     "MeshParams",
@@ -33,6 +34,8 @@ log = logging.getLogger(__name__)
 
 #: gmsh 2-D algorithms: MeshAdapt, Automatic, Delaunay, Frontal-Delaunay, BAMG, DelQuad
 _ALGORITHMS_2D = (1, 2, 5, 6, 7, 8)
+#: gmsh 3-D algorithms: Delaunay, initial mesh only, Frontal, MMG3D, R-tree, HXT
+_ALGORITHMS_3D = (1, 3, 4, 7, 9, 10)
 
 
 @dataclass(frozen=True)
@@ -101,8 +104,21 @@ class MeshParams:
     packing_h_large: tuple = ()
 
     def __post_init__(self):
-        if self.order not in (1, 2):
-            raise ValueError(f"order={self.order!r} must be 1 or 2")
+        def integer(v) -> bool:
+            return isinstance(v, numbers.Integral) and not isinstance(v, bool)
+
+        for name, allowed in (
+            ("order", (1, 2)),
+            ("algorithm3d", _ALGORITHMS_3D),
+            ("algorithm2d", _ALGORITHMS_2D),
+        ):
+            v = getattr(self, name)
+            if not integer(v) or v not in allowed:
+                raise ValueError(f"{name}={v!r} must be one of {sorted(allowed)}")
+            object.__setattr__(self, name, int(v))
+        if not integer(self.threads) or self.threads < 1:
+            raise ValueError(f"threads={self.threads!r} must be an integer >= 1")
+        object.__setattr__(self, "threads", int(self.threads))
         for name in (
             "h_bulk",
             "h_large",
@@ -114,16 +130,13 @@ class MeshParams:
             "scale",
         ):
             v = getattr(self, name)
-            if not (isinstance(v, int | float) and math.isfinite(v) and v > 0):
+            real = isinstance(v, numbers.Real) and not isinstance(v, bool)
+            if not (real and math.isfinite(v) and v > 0):
                 raise ValueError(f"{name}={v!r} must be a finite number > 0")
-        if self.threads < 1:
-            raise ValueError(f"threads={self.threads!r} must be >= 1")
-        if self.algorithm2d not in _ALGORITHMS_2D:
-            raise ValueError(
-                f"algorithm2d={self.algorithm2d!r} must be one of {sorted(_ALGORITHMS_2D)}"
-            )
+            object.__setattr__(self, name, v if isinstance(v, int | float) else float(v))
         v = self.lc_integration_precision
-        if not (isinstance(v, int | float) and math.isfinite(v) and 0 < v < 1):
+        real = isinstance(v, numbers.Real) and not isinstance(v, bool)
+        if not (real and math.isfinite(v) and 0 < v < 1):
             raise ValueError(f"lc_integration_precision={v!r} must be in (0, 1)")
         for name in ("packing_scale", "packing_h_large"):
             object.__setattr__(self, name, _packing_factors(name, getattr(self, name)))
@@ -281,6 +294,7 @@ _FACE_TAG0 = 1
 _SPHERE_TAG0 = 100
 _FLUID_TAG = 1000
 _NECK_OVERLAP = 0.0  # × neck radius
+_MIN_GAP = 1e-4  # × L: smallest gap between large spheres that build() meshes without necks
 
 
 def build(model, cell: UnitCell, periodic: bool = False) -> CellTags:
@@ -304,8 +318,19 @@ def build(model, cell: UnitCell, periodic: bool = False) -> CellTags:
     -------
     CellTags
     """
-    occ = model.occ
     L = cell.L
+    rt = touching_radius(cell.params.packing, L)
+    gap = 2 * (rt - cell.large[0].radius)
+    if not cell.necks and gap < _MIN_GAP * L:
+        # point contacts or a gap of a few nanometres: the OCC boolean fails or gmsh cannot
+        # fill the gap (contact='none' is for skeletons without contacts)
+        raise ValueError(
+            f"the large spheres of this {cell.params.packing} cell touch or nearly touch "
+            f"(gap {gap:.3g} m, at least {_MIN_GAP:g} L = {_MIN_GAP * L:.3g} m meshable) "
+            f"with contact={cell.params.contact!r}: use contact='neck' or 'shrink', or a "
+            f"skeleton_radius below {rt - _MIN_GAP * L / 2:.6g} m"
+        )
+    occ = model.occ
     box = occ.addBox(0, 0, 0, L, L, L)
     tools = []
     for s in cell.large:

@@ -80,7 +80,10 @@ def case_id(packing: str, d: float, x: float, y: float, z: float) -> str:
 
 
 def table51_cases(
-    packing: str | None = None, clearance: float = 0.0, face_clearance: float = 0.0, **cell_kw
+    packing: str | None = None,
+    clearance: float = 0.0,
+    face_clearance: float | None = None,
+    **cell_kw,
 ) -> list[GridCase]:
     """Valid cases of the Table 5.1 grid.
 
@@ -90,7 +93,7 @@ def table51_cases(
         One packing, or all three (SC, BCC, FCC) when None.
     clearance, face_clearance : float
         Placement rules of :class:`CellParams` [m]; a gap must exceed them (touching is rejected
-        even at 0).
+        even at 0); ``face_clearance=None`` is ``clearance / 2``.
     **cell_kw
         Other :class:`CellParams` fields (contact treatment...). The neck envelope can reject a
         few more placements than the touching spheres alone.
@@ -100,6 +103,11 @@ def table51_cases(
     list of GridCase
         In a stable order (packing, d, x, y, z).
     """
+    L = cell_kw.get("L", 0.01)
+    if L != 0.01:
+        raise ValueError(
+            f"L={L!r}: the Table 5.1 grid is given in metres for the study's L = 0.01 m cells"
+        )
     packings = [_check_packing(packing)] if packing else ["SC", "BCC", "FCC"]
     out = []
     for p in packings:
@@ -115,7 +123,7 @@ def table51_cases(
     return out
 
 
-def table51_counts(clearance: float = 0.0, face_clearance: float = 0.0, **cell_kw) -> dict:
+def table51_counts(clearance: float = 0.0, face_clearance: float | None = None, **cell_kw) -> dict:
     """Number of valid grid cases per packing and in total for a clearance [m]."""
     counts = {
         p: len(table51_cases(p, clearance, face_clearance, **cell_kw)) for p in ("SC", "BCC", "FCC")

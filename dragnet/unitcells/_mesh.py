@@ -104,10 +104,12 @@ def mesh_cell(
                     write_msh(gmsh, msh_path)
             except Exception as e:  # noqa: BLE001 - re-raised on every rank below
                 err = e
-        err = comm.bcast(err, root=0)
-        if err is not None:
+        # the message, not the exception: one that does not pickle would fail the broadcast
+        # on rank 0 and leave the other ranks waiting forever
+        msg = comm.bcast(None if err is None else f"{type(err).__name__}: {err}", root=0)
+        if msg is not None:
             what = getattr(cell, "params", cell)
-            raise RuntimeError(f"meshing failed for {what}: {err}") from err
+            raise RuntimeError(f"meshing failed for {what}: {msg}") from err
         mesh, ct, ft = model_to_mesh(gmsh.model, comm, 0, gdim=3)
     tags, stats = comm.bcast((tags, stats), root=0)
     log.info("meshed %s: %d cells, %.2f s", cell.packing, stats.n_cells, stats.wall_time_s)
