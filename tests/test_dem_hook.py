@@ -174,6 +174,15 @@ def test_geometry_analytic_cases():
     np.testing.assert_allclose(sphere_box_area(c, r, lo, hi), a, rtol=0, atol=0)
 
 
+def test_box_inside_the_sphere_is_exact():
+    v, a = sphere_box_volume_area([0.0, 0.0, 0.0], 1.0, [-0.5] * 3, [0.5] * 3)
+    assert v == 1.0 and a == 0.0
+    # an off-centre box touching the sphere from inside: still the box, no surface
+    h = 1 / math.sqrt(3)
+    v, a = sphere_box_volume_area([0.0, 0.0, 0.0], 1.0, [-h] * 3, [h] * 3)
+    assert v == pytest.approx((2 * h) ** 3, rel=1e-15) and a == 0.0
+
+
 def test_geometry_matches_quadrature_to_1e10():
     rng = np.random.default_rng(1)
     for _ in range(6):
@@ -417,6 +426,80 @@ def test_large_particles_get_cgm_s_of_their_box():
     Fs, info = predict_drag(xs, rs, g, model=model, return_info=True)
     assert info.n_out_of_range == 1 and not model.calls
     assert Fs[i, 2] == pytest.approx(small.features()["cgm_s"] * 80.0 * L**3, rel=1e-12)
+
+
+def test_large_particles_in_boxes_smaller_than_themselves():
+    # two large spheres (R = 2.5 mm, 4.2 mm apart along x): a 3 or 4 mm box holds only part of
+    # the own sphere; its CGM-S share is that part of the own surface over all surface in it
+    R, g, a = 2.5e-3, np.array([0.0, -10.0, 0.0]), 4.2e-3
+    x = np.array([[0.0, 0.0, 0.0], [a, 0.0, 0.0]])
+    r = np.full(2, R)
+    F = predict_drag(x, r, g, model=LinearModel(), box_size=3e-3)
+    h = 1.5e-3
+    own = sphere_box_area([0, 0, 0], R, [-h] * 3, [h] * 3)
+    other = sphere_box_area([a, 0, 0], R, [-h] * 3, [h] * 3)
+    assert other == 0 and own > 0  # the neighbour does not reach into the box
+    np.testing.assert_allclose(F[:, 1], 10.0 * (3e-3) ** 3, rtol=1e-12)  # share 1, along +y
+    bigger = predict_drag(x, r, g, model=LinearModel(), box_size=4e-3)
+    own4 = sphere_box_area([0, 0, 0], R, [-2e-3] * 3, [2e-3] * 3)
+    oth4 = sphere_box_area([a, 0, 0], R, [-2e-3] * 3, [2e-3] * 3)
+    assert oth4 > 0
+    np.testing.assert_allclose(bigger[0, 1], own4 / (own4 + oth4) * 10.0 * 4e-3**3, rtol=1e-12)
+    assert np.all(bigger[:, 1] <= 10.0 * 4e-3**3)
+    # a box wholly inside its sphere has no surface: the CGM-S drag is undefined
+    with pytest.raises(ValueError, match="box of particle 0 .* lies inside a sphere"):
+        predict_drag(x, r, g, model=LinearModel(), box_size=1e-3)
+
+
+def test_flow_frame_near_minus_y_and_extreme_gradients():
+    for u in ([1e-158, -1.0, 0.0], [0.0, -1.0, 1e-160], [1e200, 3e200, 0.0], [1e-170, 0, 2e-170]):
+        R = flow_frame(u)
+        assert np.all(np.isfinite(R))
+        np.testing.assert_allclose(R @ R.T, np.eye(3), atol=1e-15)
+        v = np.asarray(u) / np.max(np.abs(u))
+        np.testing.assert_allclose(R @ (v / np.linalg.norm(v)), [0, 1, 0], atol=1e-15)
+    np.testing.assert_allclose(flow_frame([1e-158, -1.0, 0.0]), np.diag([-1.0, -1, 1]), atol=1e-15)
+    # predict_drag with such a gradient gives the exact +y-flow result
+    cell = UnitCell.from_params("SC", d=1e-3, center=(0.005, 0.005, 0.005))
+    x, r, i = lattice_assembly(cell)
+    a = predict_drag(x, r, (-1e-160, 100.0, 0.0), model=LinearModel(), targets=[i])
+    b = predict_drag(x, r, (0.0, 100.0, 0.0), model=LinearModel(), targets=[i])
+    assert np.all(np.isfinite(a)) and a[i] == pytest.approx(b[i], rel=1e-14)
+
+
+def test_non_finite_model_output_and_empty_selections():
+    class NaNModel(LinearModel):
+        def predict(self, X):
+            return np.full(len(X), np.nan)
+
+    cell = UnitCell.from_params("SC", d=1e-3, center=(0.005, 0.005, 0.005))
+    x, r, i = lattice_assembly(cell)
+    with pytest.raises(ValueError, match=f"non-finite drag \\(first: particle {i}\\)"):
+        predict_drag(x, r, (0, -1.0, 0), model=NaNModel(), out_of_range="clip")
+    # [] selects nothing (it is a float64 array): no force, no error
+    F = predict_drag(x, r, (0, -1.0, 0), model=LinearModel(), targets=[])
+    assert F.shape == (len(x), 3) and not F.any()
+    assert not small_mask(r, small=[]).any()
+    # a boolean mask as index means those particles, not the indices 0 and 1
+    mask = np.zeros(len(x), dtype=bool)
+    mask[[i, 3]] = True
+    a = bounding_volumes(x, r, index=mask, small=[i])
+    b = bounding_volumes(x, r, index=np.flatnonzero(mask), small=[i])
+    np.testing.assert_array_equal(a.solid_volume, b.solid_volume)
+    with pytest.raises(ValueError, match="index must be integer indices or a boolean mask"):
+        bounding_volumes(x, r, index=[0.5], small=[i])
+
+
+def test_raise_policy_ignores_particles_without_gradient():
+    cell = UnitCell.from_params("SC", d=1e-3, center=(0.005, 0.005, 0.005))
+    x, r, i = lattice_assembly(cell)
+    model = LinearModel(lo=np.full(7, 5.0), hi=np.full(7, 6.0))  # everything out of range
+    g = np.zeros((len(x), 3))
+    F = predict_drag(x, r, g, model=model, out_of_range="raise")  # no gradient: no force
+    assert not F.any()
+    g[i] = (0, -1.0, 0)
+    with pytest.raises(ValueError, match="out of the model's range"):
+        predict_drag(x, r, g, model=model, out_of_range="raise")
 
 
 def test_pressure_gradient_per_particle():

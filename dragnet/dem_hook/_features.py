@@ -235,6 +235,8 @@ def small_mask(radii, small=None, small_threshold: float = 0.5) -> np.ndarray:
     n = len(r)
     if small is not None:
         s = np.asarray(small)
+        if s.size == 0 and s.dtype != bool:  # [] is float64: no small particle
+            return np.zeros(n, dtype=bool)
         if s.dtype == bool:
             if s.shape != (n,):
                 raise ValueError(f"small mask must have shape ({n},), got shape {s.shape}")
@@ -301,9 +303,12 @@ def flow_frame(direction) -> np.ndarray:
     u = np.asarray(direction, dtype=np.float64)
     one = u.ndim == 1
     u = np.atleast_2d(u)
-    norm = np.linalg.norm(u, axis=1)
-    zero = norm == 0
-    u = u / np.where(zero, 1.0, norm)[:, None]
+    # scaled by the largest component first: the norm of (1e-160, -1, 0) or of 1e200-sized
+    # gradients neither underflows nor overflows
+    big = np.max(np.abs(u), axis=1)
+    zero = big == 0
+    u = u / np.where(zero | ((big > 1e-150) & (big < 1e150)), 1.0, big)[:, None]
+    u = u / np.where(zero, 1.0, np.linalg.norm(u, axis=1))[:, None]
     u[zero] = (0.0, 1.0, 0.0)
     # R = I + [v]x + [v]x² / (1 + c), v = u × e_y = (−uz, 0, ux), c = u · e_y; for c < 0,
     # 1 / (1 + c) = (1 − c) / |v|² keeps full precision near the half-turn
@@ -313,8 +318,10 @@ def flow_frame(direction) -> np.ndarray:
     K = np.zeros((len(u), 3, 3))
     K[:, 0, 1], K[:, 1, 0] = -vz, vz
     K[:, 1, 2], K[:, 2, 1] = -vx, vx
-    anti = (c < 0) & (v2 == 0)
-    f = np.where(c >= 0, 1.0 / (1.0 + np.maximum(c, 0.0)), (1.0 - c) / np.where(v2 > 0, v2, 1.0))
+    # within ~1e-100 of -y the half-turn itself (K K / v2 would over- or underflow)
+    anti = (c < 0) & (v2 < 1e-200)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        f = np.where(c >= 0, 1.0 / (1.0 + np.maximum(c, 0.0)), (1.0 - c) / np.where(anti, 1.0, v2))
     R = np.eye(3)[None] + K + (K @ K) * f[:, None, None]
     R[anti] = np.diag([-1.0, -1.0, 1.0])
     return R[0] if one else R
@@ -632,7 +639,19 @@ def bounding_volumes(
     n = len(x)
     is_small = small_mask(r, small, small_threshold)
     large = ~is_small
-    idx = np.flatnonzero(is_small) if index is None else np.asarray(index, dtype=np.intp)
+    if index is None:
+        idx = np.flatnonzero(is_small)
+    else:
+        idx = np.asarray(index)
+        if idx.dtype == bool:  # a mask, not the indices 0 and 1
+            if idx.shape != (n,):
+                raise ValueError(f"index mask must have shape ({n},), got shape {idx.shape}")
+            idx = np.flatnonzero(idx)
+        elif idx.size == 0:
+            idx = np.zeros(0, dtype=np.intp)
+        elif not np.issubdtype(idx.dtype, np.integer):
+            raise ValueError(f"index must be integer indices or a boolean mask, got {idx.dtype}")
+        idx = idx.astype(np.intp, copy=False)
     if idx.ndim != 1 or (idx.size and (idx.min() < 0 or idx.max() >= n)):
         raise ValueError(f"index must be a 1-D array of particle indices in [0, {n})")
     ls = float(length_scale)

@@ -237,7 +237,11 @@ def _volume_area(c, r, lo, hi):
     area = np.zeros(n)
     vol[inside] = 4.0 / 3.0 * math.pi * r[inside] ** 3
     area[inside] = 4.0 * math.pi * r[inside] ** 2
-    cut = np.flatnonzero(~(outside | inside))
+    # the box wholly inside the sphere (its farthest corner within r): the box itself, no
+    # surface (the general formula gives it only to round-off, ±1e-20 r²)
+    within = np.sum(np.maximum(ulo * ulo, uhi * uhi), axis=1) <= 1.0
+    vol[within] = np.prod(hi[within] - lo[within], axis=1)
+    cut = np.flatnonzero(~(outside | inside | within))
     for s in range(0, len(cut), _CHUNK):
         idx = cut[s : s + _CHUNK]
         v, a = _cut_unit(ulo[idx], uhi[idx])

@@ -96,6 +96,8 @@ def _targets(targets, n: int) -> np.ndarray:
     if targets is None:
         return np.ones(n, dtype=bool)
     t = np.asarray(targets)
+    if t.size == 0 and t.dtype != bool:  # [] is float64: no target
+        return np.zeros(n, dtype=bool)
     if t.dtype == bool:
         if t.shape != (n,):
             raise ValueError(f"targets mask must have shape ({n},), got shape {t.shape}")
@@ -107,6 +109,21 @@ def _targets(targets, n: int) -> np.ndarray:
     out = np.zeros(n, dtype=bool)
     out[t] = True
     return out
+
+
+def _check_surface(bv, idx, r, rows=None) -> None:
+    """Refuse boxes without solid surface (a box inside a sphere): their CGM-S is 0 / 0."""
+    area = bv.solid_area if rows is None else bv.solid_area[rows]
+    side = bv.box_size if rows is None else bv.box_size[rows]
+    bad = ~(area > 1e-9 * side**2)
+    if np.any(bad):
+        k = int(np.flatnonzero(bad)[0])
+        i = int(idx[k])
+        raise ValueError(
+            f"the box of particle {i} (side {float(side[k]):.6g} m) lies inside a sphere (no "
+            f"solid surface in it; particle diameter {2 * float(r[i]):.6g} m): its CGM-S "
+            f"drag is undefined; use a box side of at least the particle's diameter"
+        )
 
 
 def _check_model(model):
@@ -242,8 +259,9 @@ def predict_drag(
     bad = (~finite | (X < in_lo - pad) | (X > in_hi + pad)) & has[:, None]
     per_feature = {nm: int(c) for nm, c in zip(names, bad.sum(axis=0), strict=True)}
     row_bad = bad.any(axis=1) | ~has  # no large particle: d/D and offsets undefined
-    if out_of_range == "raise" and np.any(row_bad):
-        i = int(np.flatnonzero(row_bad)[0])
+    # a particle without gradient gets no force whatever its inputs: nothing to refuse
+    if out_of_range == "raise" and np.any(row_bad & ~zero[si]):
+        i = int(np.flatnonzero(row_bad & ~zero[si])[0])
         k = int(np.argmax(bad[i]))
         what = (
             "has no large particle in the assembly"
@@ -262,11 +280,16 @@ def predict_drag(
     else:
         use_net = ~row_bad
     t2 = time.perf_counter()
-    f_small = np.array(bv.cgm_s, dtype=np.float64)  # CGM-S fallback
+    _check_surface(bv, si[~use_net], r, rows=~use_net)
+    with np.errstate(divide="ignore", invalid="ignore"):  # rows without surface use the net
+        f_small = np.array(bv.cgm_s, dtype=np.float64)  # CGM-S fallback
     if np.any(use_net):
         pred = np.asarray(model.predict(X[use_net]), dtype=np.float64).reshape(-1)
         if pred.shape != (int(use_net.sum()),):
             raise ValueError(f"model.predict returned shape {pred.shape}, expected (N,)")
+        if not np.all(np.isfinite(pred)):
+            i = int(si[use_net][np.flatnonzero(~np.isfinite(pred))[0]])
+            raise ValueError(f"model.predict returned a non-finite drag (first: particle {i})")
         f_small[use_net] = pred
     timings["network"] = time.perf_counter() - t2
     forces[si] = (f_small * gnorm[si] * side**3)[:, None] * unit[si]
@@ -276,9 +299,17 @@ def predict_drag(
     li = np.flatnonzero(large & want)
     bl = _boxes(x, r, large, li, flow, box_size, length_scale, nearest=False, threads=threads)
     side_l = bl.box_size
-    area_l = 4.0 * math.pi * r[li] ** 2
-    forces[li] = (area_l / bl.solid_area * gnorm[li] * side_l**3)[:, None] * unit[li]
+    # CGM-S of the own box: the part of the own surface inside it over all surface inside it
+    # (the whole sphere for the packing-name boxes, which hold their centre sphere)
+    _check_surface(bl, li, r)
+    forces[li] = (bl.cgm_s * gnorm[li] * side_l**3)[:, None] * unit[li]
     timings["large"] = time.perf_counter() - t3
+    if not np.all(np.isfinite(forces)):
+        i = int(np.flatnonzero(~np.all(np.isfinite(forces), axis=1))[0])
+        raise ValueError(
+            f"non-finite drag on particle {i} (pressure gradient {g[i].tolist()} Pa/m, radius "
+            f"{float(r[i])!r} m)"
+        )
     timings["total"] = time.perf_counter() - t0
 
     sides = np.concatenate([side, side_l])
