@@ -140,6 +140,16 @@ class DragCoupling:
                 fluid["gravity"] = tuple(newton.gravity) if newton is not None else (0, 0, -9.81)
             self.forces = FluidForces(law, **fluid)
         law = self.forces.law
+        if self.forces.needs_velocity and self.every > 1:
+            # the velocity-dependent force is held for `every` steps: explicit and stable only
+            # while every * dt < 2 tau (tau = m / (3 pi mu d), the particle relaxation time)
+            log.warning(
+                "DragCoupling(every=%d) with a velocity-dependent law: the force is held for %d "
+                "steps, stable only if %d * O.dt < 2 m / (3 pi mu d) for every particle",
+                self.every,
+                self.every,
+                self.every,
+            )
         self._ids_wanted = None if ids is None else set(int(i) for i in ids)
         self.on_state = on_state
         self.wrap_periodic = bool(wrap_periodic)
