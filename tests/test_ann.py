@@ -549,11 +549,12 @@ def test_log_target_leaves_out_nonpositive_drags_and_says_so(tmp_path, caplog):
         (["train", "--data", "{csv}", "--out", "m.npz", "--max-epochs", "0"], "[1, 100000]"),
         (["train", "--data", "{csv}", "--out", "m.npz", "--seed", "-1"], "--seed=-1 must be"),
         (["evaluate", "--model", "{csv}", "--data", "{csv}"], "not a model file"),
+        (["train", "--data", "{csv}", "--out", "{dir}"], "is a directory; give the model"),
     ],
 )  # fmt: skip
 def test_cli_bad_input_one_line_exit_2(tmp_path, args, message):
     data = _write_csv(tmp_path / "d.csv", 20, 1)
-    r = _dragnet(*[a.replace("{csv}", str(data)) for a in args])
+    r = _dragnet(*[a.replace("{csv}", str(data)).replace("{dir}", str(tmp_path)) for a in args])
     assert r.returncode == 2, r.stderr
     lines = r.stderr.strip().splitlines()
     assert len(lines) == 1 and message in lines[0], r.stderr

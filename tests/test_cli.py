@@ -130,6 +130,24 @@ def test_demo_runs_the_chain(tmp_path):
         (["mesh", "--packing", "SC", "--d", "0.001"], "--d and --pos are required"),
         (["mesh", *SC_ARGS, "--resolution", "medium"], "invalid choice: 'medium'"),
         (["demo", "--cases", "2"], "--cases=2 must be >= 4"),
+        # the face clearance defaults to half the clearance, as in 'dragnet generate'
+        (
+            [
+                "mesh",
+                "--packing",
+                "SC",
+                "--d",
+                "1e-4",
+                "--pos",
+                "5.5e-5",
+                "0.005",
+                "0.005",
+                "--clearance",
+                "2e-5",
+            ],
+            "too close to face 'x0'",
+        ),
+        (["demo", "--seed", "-1"], "--seed=-1 must be in"),
     ],
     ids=[
         "negative-d",
@@ -140,6 +158,8 @@ def test_demo_runs_the_chain(tmp_path):
         "missing-pos",
         "resolution",
         "demo-cases",
+        "face-clearance",
+        "demo-seed",
     ],
 )
 def test_bad_input_exits_2_with_one_line(args, needle):

@@ -348,7 +348,7 @@ def test_status_counts_every_record_state_without_solving(tmp_path):
     # a folder started with other settings: --status refuses as a run does
     Sweep(out, [], resolution="coarse", clearance=CLEARANCE)._check_manifest()  # no solve
     r = run_cli(*args, "--out", out, "--resolution", "fine")
-    assert r.returncode != 0 and "holds a dataset with other settings" in r.stderr, r.stderr
+    assert r.returncode == 2 and "holds a dataset with other settings" in r.stderr, r.stderr
 
 
 def test_cli_case_sources_and_bad_input(tmp_path):
@@ -365,6 +365,25 @@ def test_cli_case_sources_and_bad_input(tmp_path):
     r = run_cli("--grid", "SC", "--out", tmp_path / "m", "--executor", "mpi")
     assert r.returncode == 2 and "mpi4py.futures" in r.stderr  # not launched under mpirun
     assert not (tmp_path / "m").exists()
+    # conflicting or unusable options: refused before anything is read or written
+    (tmp_path / "adir").mkdir()
+    for args, needle in [
+        (["--consolidate-only", "--status"], "--status and --consolidate-only exclude"),
+        (["--grid", "SC", "--packing", "BCC"], "--packing=BCC applies to --random only"),
+        (["--grid", "SC", "--progress", "--no-progress"], "--progress and --no-progress"),
+        (["--random", "3", "--packing", "SC", "--seed", "-1"], "--seed=-1 must be in"),
+        (["--random", "-1", "--packing", "SC"], "--random=-1 must be >= 0"),
+        (["--cases", tmp_path / "missing.csv", "--status"], "missing.csv': no such file"),
+        (["--consolidate-only", "--csv", tmp_path / "adir"], "is a directory"),
+    ]:
+        r = run_cli(*args, "--out", tmp_path / "x")
+        assert r.returncode == 2 and needle in r.stderr, (args, r.stderr)
+        assert len(r.stderr.strip().splitlines()) == 1 and r.stdout == ""
+    assert not (tmp_path / "x").exists()
+    # a folder that cannot be made: one line and exit 1, no traceback
+    r = run_cli("--grid", "BCC", "--limit", "0", "--out", "/proc/dragnet-no-such-dir")
+    assert r.returncode == 1 and "Traceback" not in r.stderr, r.stderr
+    assert r.stderr.startswith("dragnet generate: error:") and len(r.stderr.splitlines()) == 1
 
 
 def test_script_wrapper_help():

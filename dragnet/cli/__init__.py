@@ -79,7 +79,8 @@ def main(argv: list[str] | None = None) -> int:
     """Run the ``dragnet`` command line; returns the exit code.
 
     A bad user input (any :class:`ValueError`, e.g. a
-    :class:`dragnet.unitcells.PlacementError`) prints a one-line error on stderr and returns 2.
+    :class:`dragnet.unitcells.PlacementError`) prints a one-line error on stderr and returns 2;
+    a file that cannot be read or written (:class:`OSError`) one line and 1.
     """
     parser = build_parser()
     args = parser.parse_args(argv)
@@ -93,6 +94,13 @@ def main(argv: list[str] | None = None) -> int:
         msg = " ".join(str(err).split())  # one line, whatever the message
         print(f"dragnet {args.command}: error: {msg}", file=sys.stderr)
         return EXIT_USAGE
+    except OSError as err:
+        # a file that cannot be read or written: one line, not a traceback
+        if verbose > 1:
+            log.exception("file error")
+        msg = " ".join(str(err).split())
+        print(f"dragnet {args.command}: error: {msg}", file=sys.stderr)
+        return 1
     except KeyboardInterrupt:
         print(f"dragnet {args.command}: interrupted", file=sys.stderr)
         return 130

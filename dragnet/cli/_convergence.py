@@ -38,7 +38,12 @@ def register(subparsers) -> argparse.ArgumentParser:
         default=1.69,
         help="size factor of the coarsest level relative to --base",
     )
-    g.add_argument("--mode", choices=("cell", "periodic"), default="cell")
+    g.add_argument(
+        "--mode",
+        choices=("cell", "periodic"),
+        default="cell",
+        help="boundary conditions (see 'dragnet solve --help')",
+    )
     g.add_argument("--json", action="store_true", help="print one JSON object on stdout only")
     return p
 
@@ -47,6 +52,8 @@ def run(args: argparse.Namespace) -> int:
     """Run ``dragnet convergence``."""
     from dragnet.stokes import StokesParams, convergence_study
 
+    if not (args.coarsest > 0 and args.coarsest == args.coarsest):
+        raise ValueError(f"--coarsest={args.coarsest} must be a size factor > 0")
     cell = cell_from_args(args)
 
     def progress(lv):

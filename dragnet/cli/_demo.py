@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import argparse
 import logging
+import sys
 import time
 from pathlib import Path
 
@@ -215,12 +216,20 @@ def run(args: argparse.Namespace) -> int:
         raise ValueError(f"--cases={args.cases} must be >= 4 (the network needs >= 10 rows)")
     if args.workers < 1:
         raise ValueError(f"--workers={args.workers} must be >= 1")
+    if not 0 <= args.seed < 2**32 - 2:  # seeds SEED, SEED+1, SEED+2
+        raise ValueError(f"--seed={args.seed} must be in [0, 2**32 - 2)")
+    from dragnet.dataset import SweepLocked
+
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     summary: dict = {"out": str(out), "timings_s": {}}
     with stdout_to_stderr(args.json):
         t0 = time.perf_counter()
-        summary["dataset"] = _generate(args, out)
+        try:
+            summary["dataset"] = _generate(args, out)
+        except SweepLocked as e:
+            print(f"dragnet demo: error: {e}", file=sys.stderr)
+            return 3  # as dragnet generate (EXIT_LOCKED)
         summary["timings_s"]["generate"] = time.perf_counter() - t0
         t0 = time.perf_counter()
         summary["training"], model, ev = _train(args, out)

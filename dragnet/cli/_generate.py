@@ -6,6 +6,7 @@ import argparse
 import contextlib
 import logging
 import sys
+from pathlib import Path
 
 from dragnet.unitcells import RESOLUTIONS
 
@@ -138,8 +139,6 @@ def _cases(args):
         if not args.packing:
             raise ValueError("--random needs --packing SC|BCC|FCC")
         if args.packing == "all":
-            if args.random < 0:
-                raise ValueError(f"--random={args.random} must be >= 0")
             cases = []
             for i, pk in enumerate(("SC", "BCC", "FCC")):
                 n_i = args.random // 3 + (1 if i < args.random % 3 else 0)
@@ -192,10 +191,34 @@ def _terminate_as_interrupt():
         signal.signal(signal.SIGTERM, old)
 
 
+def _check_args(args) -> None:
+    """Conflicting options and unusable paths, before anything is read or solved."""
+    if args.consolidate_only and args.status:
+        raise ValueError(
+            "--status and --consolidate-only exclude each other (--status writes "
+            "nothing, --consolidate-only writes the CSV)"
+        )
+    if args.packing and args.random is None:
+        raise ValueError(f"--packing={args.packing} applies to --random only")
+    if args.progress and args.no_progress:
+        raise ValueError("--progress and --no-progress exclude each other")
+    if not 0 <= args.seed < 2**32:
+        raise ValueError(f"--seed={args.seed} must be in [0, 2**32)")
+    if args.random is not None and args.random < 0:
+        raise ValueError(f"--random={args.random} must be >= 0")
+    if args.cases and not Path(args.cases).is_file():
+        raise ValueError(f"--cases={args.cases!r}: no such file")
+    if args.csv and Path(args.csv).is_dir():
+        raise ValueError(f"--csv={args.csv!r} is a directory; give the CSV file's path")
+    if Path(args.out).exists() and not Path(args.out).is_dir():
+        raise ValueError(f"--out={args.out!r} exists and is not a directory")
+
+
 def run(args: argparse.Namespace) -> int:
     """Run ``dragnet generate``."""
     from dragnet.dataset import Sweep, SweepLocked, consolidate
 
+    _check_args(args)
     if args.consolidate_only:
         res = consolidate(args.out, args.csv)
         if args.json:

@@ -89,9 +89,10 @@ def add_cell_arguments(p: argparse.ArgumentParser) -> None:
     g.add_argument(
         "--face-clearance",
         type=float,
-        default=0.0,
+        default=None,
         metavar="C",
-        help="smallest allowed gap [m] between the small sphere and a cell face",
+        help="smallest allowed gap [m] between the small sphere and a cell face (a mirror "
+        "plane; default: half the clearance, as in 'dragnet generate')",
     )
 
 
@@ -129,6 +130,8 @@ def _check_output(option: str, path: Path | None) -> None:
     parent = path.expanduser().resolve().parent
     if not parent.is_dir():
         raise ValueError(f"{option}={str(path)!r}: directory {str(parent)!r} does not exist")
+    if path.is_dir():
+        raise ValueError(f"{option}={str(path)!r} is a directory; give the file's path")
 
 
 def run(args: argparse.Namespace) -> int:

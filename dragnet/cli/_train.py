@@ -62,6 +62,8 @@ def _check(args) -> tuple[str, ...] | None:
     parent = args.out.expanduser().resolve().parent
     if not parent.is_dir():
         raise ValueError(f"--out={str(args.out)!r}: directory {str(parent)!r} does not exist")
+    if args.out.is_dir():
+        raise ValueError(f"--out={str(args.out)!r} is a directory; give the model file's path")
     if args.seed < 0 or args.seed >= 2**32:
         raise ValueError(f"--seed={args.seed} must be in [0, 2^32)")
     if not 1 <= args.max_epochs <= MAX_EPOCHS_LIMIT:

@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import logging
 import os
+import shutil
+import tempfile
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -53,13 +55,32 @@ class CellMesh:
         from dragnet._compat import write_meshtags
 
         path = Path(path)
+        comm = self.mesh.comm
         self.cell_tags.name = "cell_tags"
         self.facet_tags.name = "facet_tags"
-        with XDMFFile(self.mesh.comm, str(path), "w") as f:
-            f.write_mesh(self.mesh)
-            self.mesh.topology.create_connectivity(2, 3)
-            write_meshtags(f, self.cell_tags, self.mesh)
-            write_meshtags(f, self.facet_tags, self.mesh)
+        # written into a fresh folder next to the target, then moved into place (.h5 first,
+        # then the .xdmf that names it): an interrupted run leaves no torn pair under the
+        # final names
+        tmpdir = None
+        if comm.rank == 0:
+            path.parent.mkdir(parents=True, exist_ok=True)
+            tmpdir = tempfile.mkdtemp(dir=path.parent, prefix=f".{path.name}.")
+        tmpdir = Path(comm.bcast(tmpdir, root=0))
+        tmp = tmpdir / path.name
+        try:
+            with XDMFFile(comm, str(tmp), "w") as f:
+                f.write_mesh(self.mesh)
+                self.mesh.topology.create_connectivity(2, 3)
+                write_meshtags(f, self.cell_tags, self.mesh)
+                write_meshtags(f, self.facet_tags, self.mesh)
+            comm.barrier()
+            if comm.rank == 0:
+                os.replace(tmp.with_suffix(".h5"), path.with_suffix(".h5"))
+                os.replace(tmp, path)
+        finally:
+            comm.barrier()
+            if comm.rank == 0:
+                shutil.rmtree(tmpdir, ignore_errors=True)
         return path
 
 
