@@ -363,7 +363,7 @@ def test_estimator_takes_dataframe_columns_by_name_not_position():
     est.fit(X, y)
     assert not hasattr(est, "feature_names_in_")
     assert est.feature_names_ == tuple(f"x{i}" for i in range(7))
-    with pytest.raises(ValueError, match="one entry per row given to fit \\(120\\), got 3"):
+    with pytest.raises(ValueError, match="one entry per row of the fit.s split \\(120\\), got 3"):
         est.to_model(case_ids=["a", "b", "c"])
 
 

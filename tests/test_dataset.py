@@ -380,9 +380,9 @@ def test_cli_case_sources_and_bad_input(tmp_path):
         assert r.returncode == 2 and needle in r.stderr, (args, r.stderr)
         assert len(r.stderr.strip().splitlines()) == 1 and r.stdout == ""
     assert not (tmp_path / "x").exists()
-    # a folder that cannot be made: one line and exit 1, no traceback
+    # a folder that cannot be made: one line and exit 4, no traceback
     r = run_cli("--grid", "BCC", "--limit", "0", "--out", "/proc/dragnet-no-such-dir")
-    assert r.returncode == 1 and "Traceback" not in r.stderr, r.stderr
+    assert r.returncode == 4 and "Traceback" not in r.stderr, r.stderr
     assert r.stderr.startswith("dragnet generate: error:") and len(r.stderr.splitlines()) == 1
 
 

@@ -82,3 +82,9 @@ def test_a_given_field_must_be_of_the_packing_asked():
     # the cached field is shared by every call: it cannot be written into
     with pytest.raises(ValueError, match="read-only"):
         sc.u_hat[0, 0, 0, 1] = 1.0
+
+
+def test_packing_aliases_still_work():
+    c = [[0.005, 0.005, 0.005]]
+    assert faxen_drag("fcc", 1e-4, c) == faxen_drag("FCC", 1e-4, c)
+    assert faxen_drag("fcc", 1e-4, c, field=load_field("FCC")) == faxen_drag("FCC", 1e-4, c)

@@ -1,3 +1,4 @@
+import dataclasses
 import math
 
 import numpy as np
@@ -132,7 +133,9 @@ def test_face_clearance_rule():
     with pytest.raises(PlacementError, match="face 'inlet'.*face_clearance=2e-05"):
         UnitCell.from_params("BCC", d=1e-4, center=(0.005, 6e-5, 0.001), face_clearance=2e-5)
     # by default half the clearance: a face is a mirror plane, the image is twice as far
-    assert CellParams("BCC", clearance=2e-5).face_clearance == 1e-5
+    p = CellParams("BCC", clearance=2e-5)
+    assert p.face_clearance is None and p.face_gap_min == 1e-5
+    assert dataclasses.replace(p, clearance=4e-5).face_gap_min == 2e-5  # the rule, not a value
     UnitCell.from_params("BCC", d=1e-4, center=(0.005, 6.1e-5, 0.001), clearance=2e-5)
     with pytest.raises(PlacementError, match="face 'inlet'.*face_clearance=1e-05"):
         UnitCell.from_params("BCC", d=1e-4, center=(0.005, 5.9e-5, 0.001), clearance=2e-5)
@@ -154,9 +157,9 @@ def test_nearest_and_overlapping_spheres_carry_in_cell_names(packing):
                 assert str(err).split("'")[1] in names, str(err)
             continue
         assert cell.nearest_large()[0] in names
-    # the sphere at (L, 0, 0) is sc_100, not the image sc_000(1, 0, 0)
-    cell = UnitCell.from_params("SC", d=1e-4, center=(0.0097, 0.0003, 0.0003))
-    assert cell.nearest_large()[0] == "sc_100"
+    # BCC: the corner sphere at (L, 0, 0) is corner_100, not the image corner_000(1, 0, 0)
+    with pytest.raises(PlacementError, match="overlaps large sphere 'corner_100'"):
+        UnitCell.from_params("BCC", d=1e-4, center=(0.0099, 0.0003, 0.0003))
 
 
 def test_table51_grid_refuses_another_cell_side():

@@ -387,7 +387,7 @@ class DragNetRegressor(RegressorMixin, BaseEstimator):
             n_fit = int(self.train_idx_.size + self.val_idx_.size + self.test_idx_.size)
             if len(case_ids) != n_fit:
                 raise ValueError(
-                    f"case_ids must have one entry per row given to fit ({n_fit}), "
+                    f"case_ids must have one entry per row of the fit's split ({n_fit}), "
                     f"got {len(case_ids)}"
                 )
             split = self.split_labels(len(case_ids))

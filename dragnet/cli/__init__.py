@@ -32,6 +32,8 @@ COMMANDS = (
 
 #: Exit code of a bad user input (as argparse uses for a bad command line).
 EXIT_USAGE = 2
+#: a file that cannot be read or written (1 means "cases failed" / "incomplete" for generate)
+EXIT_IO = 4
 
 log = logging.getLogger("dragnet.cli")
 
@@ -80,7 +82,7 @@ def main(argv: list[str] | None = None) -> int:
 
     A bad user input (any :class:`ValueError`, e.g. a
     :class:`dragnet.unitcells.PlacementError`) prints a one-line error on stderr and returns 2;
-    a file that cannot be read or written (:class:`OSError`) one line and 1.
+    a file that cannot be read or written (:class:`OSError`) one line and 4.
     """
     parser = build_parser()
     args = parser.parse_args(argv)
@@ -100,7 +102,7 @@ def main(argv: list[str] | None = None) -> int:
             log.exception("file error")
         msg = " ".join(str(err).split())
         print(f"dragnet {args.command}: error: {msg}", file=sys.stderr)
-        return 1
+        return EXIT_IO
     except KeyboardInterrupt:
         print(f"dragnet {args.command}: interrupted", file=sys.stderr)
         return 130

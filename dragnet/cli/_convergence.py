@@ -52,7 +52,7 @@ def run(args: argparse.Namespace) -> int:
     """Run ``dragnet convergence``."""
     from dragnet.stokes import StokesParams, convergence_study
 
-    if not (args.coarsest > 0 and args.coarsest == args.coarsest):
+    if not (0 < args.coarsest < float("inf")):
         raise ValueError(f"--coarsest={args.coarsest} must be a size factor > 0")
     cell = cell_from_args(args)
 

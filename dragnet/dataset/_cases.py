@@ -43,9 +43,12 @@ def random_cases(
     The diameter and each coordinate are drawn uniformly within the Table 5.1 range of the
     packing (its start and stop, :data:`dragnet.unitcells.TABLE51`) from
     ``numpy.random.default_rng(seed)``, rounded to 0.1 µm (so that the case_id is exact), and
-    an invalid placement (see :meth:`UnitCell.valid_mask`, with ``clearance``) or a repeated
-    case is drawn again. Draws come in fixed batches, so the first ``n`` cases of a seed do not
-    depend on ``n``.
+    an invalid placement (see :meth:`UnitCell.valid_mask`, with ``clearance`` and a face
+    clearance of ``clearance / 2``) or a repeated case is drawn again. Draws come in fixed
+    batches, so the first ``n`` cases of a seed do not depend on ``n``. The placement rules
+    are part of the draw: after dragnet 0.1.0 (face clearance ``clearance / 2``, before 0) a
+    seed can give other cases than before from its first draw within that distance of a face
+    on (the committed sets' seeds give the same cases).
 
     Parameters
     ----------
@@ -56,7 +59,7 @@ def random_cases(
     seed : int
         Seed of the generator.
     clearance : float
-        Smallest allowed gap [m] to a large sphere or neck.
+        Smallest allowed gap [m] to a large sphere or neck (half of it to a cell face).
     batch : int
         Draws per batch (part of the reproducibility contract: keep the default).
     """

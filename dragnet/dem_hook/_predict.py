@@ -280,7 +280,8 @@ def predict_drag(
     else:
         use_net = ~row_bad
     t2 = time.perf_counter()
-    _check_surface(bv, si[~use_net], r, rows=~use_net)
+    fallback = ~use_net & ~zero[si]  # particles without gradient get no force: nothing to check
+    _check_surface(bv, si[fallback], r, rows=fallback)
     with np.errstate(divide="ignore", invalid="ignore"):  # rows without surface use the net
         f_small = np.array(bv.cgm_s, dtype=np.float64)  # CGM-S fallback
     if np.any(use_net):

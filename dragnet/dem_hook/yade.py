@@ -245,7 +245,7 @@ class DragCoupling:
         Raises ``ValueError`` naming the ids that are not bodies of the scene (the others are
         erased).
         """
-        ids = [int(i) for i in ids]
+        ids = list(dict.fromkeys(int(i) for i in ids))  # each id once
         if not ids:
             return
         o = self._yade.O

@@ -41,6 +41,8 @@ def faxen_drag(packing, d, centers, L: float = 0.01, field=None) -> np.ndarray:
     ndarray, shape (N,)
         ``F_y / (dP L^2)``.
     """
+    from dragnet.unitcells._cell import _check_packing
+
     from ._field import load_field
 
     c = np.atleast_2d(np.asarray(centers, dtype=float))
@@ -53,7 +55,7 @@ def faxen_drag(packing, d, centers, L: float = 0.01, field=None) -> np.ndarray:
     for p in np.unique(packs.astype(str)):
         sel = packs.astype(str) == p
         f = field if field is not None else load_field(p)
-        if f.packing != p:
+        if field is not None and f.packing != _check_packing(p):
             raise ValueError(f"the given field is of {f.packing}, not of the packing {p!r} asked")
         s = f.L / L  # geometric scaling to the field's cell
         u, lap = f.interpolate(c[sel] * s)

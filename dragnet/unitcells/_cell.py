@@ -205,7 +205,7 @@ class CellParams:
         for name in ("clearance", "face_clearance"):
             raw = getattr(self, name)
             if raw is None and name == "face_clearance":
-                raw = 0.5 * self.clearance
+                continue  # clearance / 2, resolved by face_gap_min (replace() keeps the rule)
             try:
                 v = float(raw)
             except (TypeError, ValueError):
@@ -215,6 +215,11 @@ class CellParams:
             object.__setattr__(self, name, v)
         if self.small is not None and not isinstance(self.small, SmallSphere):
             raise ValueError(f"small={self.small!r} must be a SmallSphere or None")
+
+    @property
+    def face_gap_min(self) -> float:
+        """Smallest allowed gap to a cell face [m]: ``face_clearance``, or ``clearance / 2``."""
+        return 0.5 * self.clearance if self.face_clearance is None else self.face_clearance
 
 
 @dataclass(frozen=True)
@@ -451,7 +456,7 @@ class UnitCell:
         tol = 1e-12 * self.L  # a gap of exactly the clearance (e.g. touching) is rejected
         ok = inside.copy()
         for kind, (_, g) in self.gap_table(c, radii).items():
-            lim = self.params.face_clearance if kind == "face" else self.params.clearance
+            lim = self.params.face_gap_min if kind == "face" else self.params.clearance
             ok &= np.all(g > lim + tol, axis=1)
         return ok
 
@@ -470,7 +475,7 @@ class UnitCell:
             return out
         tol = 1e-12 * L
         for kind, (names, g) in self.gap_table(c, [s.radius]).items():
-            lim = p.face_clearance if kind == "face" else p.clearance
+            lim = p.face_gap_min if kind == "face" else p.clearance
             what = {"face": "face", "sphere": "large sphere", "neck": "contact"}[kind]
             limname = "face_clearance" if kind == "face" else "clearance"
             for name, gap in zip(names, g[0], strict=True):

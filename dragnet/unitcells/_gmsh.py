@@ -297,6 +297,26 @@ _NECK_OVERLAP = 0.0  # × neck radius
 _MIN_GAP = 1e-4  # × L: smallest gap between large spheres that build() meshes without necks
 
 
+def check_meshable(cell: UnitCell) -> None:
+    """Refuse a skeleton :func:`build` cannot mesh (raises ``ValueError``).
+
+    Touching or nearly touching large spheres without necks: ``contact="none"`` on a touching
+    skeleton, or a radius a hair below touching.
+    """
+    L = cell.L
+    rt = touching_radius(cell.params.packing, L)
+    gap = 2 * (rt - cell.large[0].radius)
+    if not cell.necks and gap < _MIN_GAP * L:
+        # point contacts or a gap of a few nanometres: the OCC boolean fails or gmsh cannot
+        # fill the gap (contact='none' is for skeletons without contacts)
+        raise ValueError(
+            f"the large spheres of this {cell.params.packing} cell touch or nearly touch "
+            f"(gap {gap:.3g} m, at least {_MIN_GAP:g} L = {_MIN_GAP * L:.3g} m meshable) "
+            f"with contact={cell.params.contact!r}: use contact='neck' or 'shrink', or a "
+            f"skeleton_radius below {rt - _MIN_GAP * L / 2:.6g} m"
+        )
+
+
 def build(model, cell: UnitCell, periodic: bool = False) -> CellTags:
     """Add the OCC geometry of the fluid domain of ``cell`` and its physical groups to ``model``.
 
@@ -319,17 +339,7 @@ def build(model, cell: UnitCell, periodic: bool = False) -> CellTags:
     CellTags
     """
     L = cell.L
-    rt = touching_radius(cell.params.packing, L)
-    gap = 2 * (rt - cell.large[0].radius)
-    if not cell.necks and gap < _MIN_GAP * L:
-        # point contacts or a gap of a few nanometres: the OCC boolean fails or gmsh cannot
-        # fill the gap (contact='none' is for skeletons without contacts)
-        raise ValueError(
-            f"the large spheres of this {cell.params.packing} cell touch or nearly touch "
-            f"(gap {gap:.3g} m, at least {_MIN_GAP:g} L = {_MIN_GAP * L:.3g} m meshable) "
-            f"with contact={cell.params.contact!r}: use contact='neck' or 'shrink', or a "
-            f"skeleton_radius below {rt - _MIN_GAP * L / 2:.6g} m"
-        )
+    check_meshable(cell)
     occ = model.occ
     box = occ.addBox(0, 0, 0, L, L, L)
     tools = []

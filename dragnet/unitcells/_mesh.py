@@ -10,7 +10,16 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from ._cell import UnitCell
-from ._gmsh import RESOLUTIONS, CellTags, MeshParams, MeshStats, build, generate_mesh, gmsh_session
+from ._gmsh import (
+    RESOLUTIONS,
+    CellTags,
+    MeshParams,
+    MeshStats,
+    build,
+    check_meshable,
+    generate_mesh,
+    gmsh_session,
+)
 
 __all__ = ["CellMesh", "mesh_cell", "write_msh"]
 
@@ -61,26 +70,39 @@ class CellMesh:
         # written into a fresh folder next to the target, then moved into place (.h5 first,
         # then the .xdmf that names it): an interrupted run leaves no torn pair under the
         # final names
-        tmpdir = None
+        # every rank takes part in each collective below, also when one of them fails
+        made = None
         if comm.rank == 0:
-            path.parent.mkdir(parents=True, exist_ok=True)
-            tmpdir = tempfile.mkdtemp(dir=path.parent, prefix=f".{path.name}.")
-        tmpdir = Path(comm.bcast(tmpdir, root=0))
-        tmp = tmpdir / path.name
+            try:
+                path.parent.mkdir(parents=True, exist_ok=True)
+                made = ("", tempfile.mkdtemp(dir=path.parent, prefix=f".{path.name}."))
+            except OSError as err:
+                made = (f"{type(err).__name__}: {err}", "")
+        err, tmpdir = comm.bcast(made, root=0)
+        if err:
+            raise OSError(f"cannot write {path}: {err}")
+        tmp = Path(tmpdir) / path.name
+        failure = ""
         try:
             with XDMFFile(comm, str(tmp), "w") as f:
                 f.write_mesh(self.mesh)
                 self.mesh.topology.create_connectivity(2, 3)
                 write_meshtags(f, self.cell_tags, self.mesh)
                 write_meshtags(f, self.facet_tags, self.mesh)
-            comm.barrier()
-            if comm.rank == 0:
-                os.replace(tmp.with_suffix(".h5"), path.with_suffix(".h5"))
-                os.replace(tmp, path)
-        finally:
-            comm.barrier()
-            if comm.rank == 0:
-                shutil.rmtree(tmpdir, ignore_errors=True)
+        except Exception as e:  # noqa: BLE001 - agreed on by all ranks below
+            failure = f"{type(e).__name__}: {e}"
+        failure = next((f for f in comm.allgather(failure) if f), "")
+        if comm.rank == 0:
+            if not failure:
+                try:
+                    os.replace(tmp.with_suffix(".h5"), path.with_suffix(".h5"))
+                    os.replace(tmp, path)
+                except OSError as e:
+                    failure = f"{type(e).__name__}: {e}"
+            shutil.rmtree(tmpdir, ignore_errors=True)
+        failure = comm.bcast(failure, root=0)
+        if failure:
+            raise OSError(f"cannot write {path}: {failure}")
         return path
 
 
@@ -112,6 +134,7 @@ def mesh_cell(
 
     comm = comm or MPI.COMM_WORLD
     mp = _resolve(params)
+    check_meshable(cell)  # on every rank, before gmsh: a ValueError, not a meshing failure
     tags = stats = None
     with gmsh_session() as gmsh:
         err = None
