@@ -159,7 +159,8 @@ def bin_spheres(z_edges, cross_section: float, z, r, rho_s: float) -> ColumnBins
     if np.any(bad):
         i = int(np.flatnonzero(bad)[0])
         raise ValueError(
-            f"radii must be finite and >= 0 m: {int(bad.sum())} are not (first: row {i}, {r[i]!r})"
+            f"radii must be finite and >= 0 m: {int(bad.sum())} are not (first: row {i}, "
+            f"{float(r[i])!r})"
         )
     m = len(edges) - 1
     vol = np.zeros(m)

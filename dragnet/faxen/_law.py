@@ -56,7 +56,9 @@ def faxen_drag(packing, d, centers, L: float = 0.01, field=None) -> np.ndarray:
         sel = packs.astype(str) == p
         f = field if field is not None else load_field(p)
         if field is not None and f.packing != _check_packing(p):
-            raise ValueError(f"the given field is of {f.packing}, not of the packing {p!r} asked")
+            raise ValueError(
+                f"the given field is of {f.packing}, not of the packing {str(p)!r} asked"
+            )
         s = f.L / L  # geometric scaling to the field's cell
         u, lap = f.interpolate(c[sel] * s)
         ds = d[sel] * s
