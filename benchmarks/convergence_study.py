@@ -18,7 +18,7 @@ import sys
 import time
 from pathlib import Path
 
-from dragnet.stokes import StokesParams, convergence_study
+from dragnet.stokes import ConvergenceLevel, StokesParams, analyse_levels, convergence_study
 from dragnet.unitcells import RESOLUTIONS, UnitCell
 
 #: How the levels are made: ``MeshParams.scale`` multiplies the whole size field, the growth
@@ -54,6 +54,66 @@ def _progress(name):
     return report
 
 
+def analyse(rec: dict):
+    """The estimate of a stored study, recomputed from its levels (:func:`analyse_levels`)."""
+    return analyse_levels([ConvergenceLevel(**lv) for lv in rec["levels"]])
+
+
+def summarise(records) -> list[str]:
+    """Markdown table of studies: order, extrapolation, Richardson error and GCI per level."""
+    lines = [
+        "| case | d [m] | observed order (used; behaviour) | effective ratios | extrapolated "
+        "drag | est. error / GCI per level (scale) | dofs at 1.0 |",
+        "|---|---|---|---|---|---|---|",
+    ]
+    err1, gci1 = [], []
+    for r in records:
+        st = analyse(r)
+        used = f" ({st.order_used:.2g}; {st.behaviour})" if st.assumed_order else ""
+        errs = ", ".join(
+            f"{100 * x.error_estimate:.2f} / {100 * x.gci:.2f}% ({x.scale:.2f})" for x in st.levels
+        )
+        p1 = next((x for x in st.levels if abs(x.scale - 1.0) < 1e-9), None)
+        if p1:
+            err1.append(p1.error_estimate)
+            gci1.append(p1.gci)
+        ratios = ", ".join(f"{v:.3f}" for v in st.ratios)
+        lines.append(
+            f"| {r['name']} | {r['d']:.4g} | {st.order:.2f}{used} | {ratios} "
+            f"| {st.extrapolated:.5e} | {errs} | {p1.n_dofs if p1 else '-'} |"
+        )
+    if err1:
+        lines += [
+            "",
+            f"scale 1.0: median est. error {100 * statistics.median(err1):.2f} %, worst "
+            f"{100 * max(err1):.2f} %; GCI median {100 * statistics.median(gci1):.2f} %, worst "
+            f"{100 * max(gci1):.2f} % over {len(err1)} cases",
+        ]
+    return lines
+
+
+def reanalyse(folders, out=None) -> int:
+    """Summarise stored studies (later folders override cases of the same name)."""
+    recs = {}
+    for folder in folders:
+        for path in sorted(Path(folder).glob("*.json")):
+            rec = json.loads(path.read_text())
+            if "levels" in rec:
+                recs[rec["name"]] = rec
+    text = "\n".join(
+        [
+            "Reanalysed with the effective refinement ratios and the GCI "
+            f"(`benchmarks/convergence_study.py --reanalyse {' '.join(map(str, folders))}`)",
+            "",
+            *summarise(recs.values()),
+        ]
+    )
+    if out:
+        Path(out).write_text(text + "\n")
+    print(text)
+    return 0
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
     ap.add_argument("--out", type=Path, default=Path("benchmarks/results/convergence"))
@@ -64,7 +124,17 @@ def main(argv=None):
     ap.add_argument(
         "--base", default="production", choices=tuple(RESOLUTIONS), help="resolution studied"
     )
+    ap.add_argument(
+        "--reanalyse",
+        nargs="+",
+        type=Path,
+        metavar="DIR",
+        help="solve nothing: summarise the studies stored in these folders (later ones win)",
+    )
+    ap.add_argument("--summary-out", type=Path, help="with --reanalyse: also write it here")
     args = ap.parse_args(argv)
+    if args.reanalyse:
+        return reanalyse(args.reanalyse, args.summary_out)
     args.out.mkdir(parents=True, exist_ok=True)
     base = RESOLUTIONS[args.base]
     rows = []
@@ -104,6 +174,10 @@ def main(argv=None):
             "pos": pos,
             "order": st.order,
             "assumed_order": st.assumed_order,
+            "order_used": st.order_used,
+            "effective_ratios": list(st.ratios),
+            "behaviour": st.behaviour,
+            "safety_factor": st.safety_factor,
             "extrapolated": st.extrapolated,
             "levels": [dataclasses.asdict(lv) for lv in st.levels],
             "base": dataclasses.asdict(base),
@@ -119,34 +193,7 @@ def main(argv=None):
             + ", ".join(f"{100 * lv.error_estimate:.2f}%" for lv in st.levels),
             flush=True,
         )
-    # scale 1.0 of the base: its error estimate per case
-    lines = [
-        f"base `{args.base}`: {base}",
-        "",
-        "| case | d [m] | order | extrapolated drag | est. error per level (scale) | dofs at 1.0 |",
-        "|---|---|---|---|---|---|",
-    ]
-    prod_err = []
-    for r in rows:
-        lv = {round(x["scale"], 3): x for x in r["levels"]}
-        errs = ", ".join(
-            f"{100 * x['error_estimate']:.2f}% ({x['scale']:.2f})" for x in r["levels"]
-        )
-        p1 = lv.get(1.0)
-        if p1:
-            prod_err.append(p1["error_estimate"])
-        assumed = " (p=2 assumed)" if r["assumed_order"] else ""
-        lines.append(
-            f"| {r['name']} | {r['d']:.4g} | {r['order']:.2f}{assumed} "
-            f"| {r['extrapolated']:.5e} | {errs} | {p1['n_dofs'] if p1 else '-'} |"
-        )
-    if prod_err:
-        lines.append("")
-        lines.append(
-            f"{args.base} (scale 1.0): median est. error "
-            f"{100 * statistics.median(prod_err):.2f} %, worst {100 * max(prod_err):.2f} % "
-            f"over {len(prod_err)} cases"
-        )
+    lines = [f"base `{args.base}`: {base}", "", *summarise(rows)]
     (args.out / "summary.md").write_text("\n".join(lines) + "\n")
     print("\n".join(lines))
 

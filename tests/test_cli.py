@@ -90,6 +90,52 @@ def test_mesh_json():
 
 
 @pytest.mark.fem
+def test_convergence_json_comes_from_the_levels():
+    from dragnet.stokes import ConvergenceLevel, analyse_levels
+    from dragnet.unitcells import RESOLUTIONS
+
+    args = ["--packing", "BCC", "--d", "0.001", "--pos", "0.005", "0.001", "0.001"]
+    r = run(
+        "convergence",
+        *args,
+        "--base",
+        "coarse",
+        "--levels",
+        "3",
+        "--ratio",
+        "1.25",
+        "--coarsest",
+        "1.25",
+        "--json",
+        timeout=900,
+    )
+    assert r.returncode == 0, r.stderr
+    rec = json.loads(r.stdout)
+    assert (rec["packing"], rec["mode"], rec["base"]) == ("BCC", "cell", "coarse")
+    lv = rec["levels"]
+    base = RESOLUTIONS["coarse"].scale  # the levels scale the base's own scale
+    assert [x["scale"] for x in lv] == pytest.approx([1.25 * base, base, 0.8 * base])
+    cells = [x["n_cells"] for x in lv]
+    assert cells[0] < cells[1] < cells[2]
+    # effective ratios from the cell counts (not the nominal 1.25)
+    assert rec["effective_ratios"] == pytest.approx(
+        [(cells[1] / cells[0]) ** (1 / 3), (cells[2] / cells[1]) ** (1 / 3)]
+    )
+    # the estimates are those of the solved drags, and the drags converge: the levels agree
+    # to a few per cent and the extrapolation stays near the finest
+    st = analyse_levels([ConvergenceLevel(**x) for x in lv])
+    assert rec["extrapolated"] == pytest.approx(st.extrapolated, rel=1e-12)
+    assert rec["order_used"] == pytest.approx(st.order_used) and rec["behaviour"] == st.behaviour
+    for x, y in zip(lv, st.levels, strict=True):
+        assert x["error_estimate"] == pytest.approx(y.error_estimate, rel=1e-9)
+        assert x["gci"] == pytest.approx(rec["safety_factor"] * x["error_estimate"], rel=1e-9)
+        assert 0 < x["balance_error"] < 0.05
+    drags = [x["drag"] for x in lv]
+    assert max(drags) / min(drags) - 1 < 0.05
+    assert abs(rec["extrapolated"] / drags[-1] - 1) < 0.05
+
+
+@pytest.mark.fem
 @pytest.mark.slow
 def test_demo_runs_the_chain(tmp_path):
     # the main job at its smallest: 12 FEM cases -> dataset -> network -> predict_drag

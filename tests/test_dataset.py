@@ -132,6 +132,23 @@ def test_cases_csv_roundtrip_and_errors(tmp_path):
         read_cases_csv(tmp_path / "bad3.csv")
 
 
+def test_cases_csv_spreadsheet_quirks(tmp_path):
+    # a byte-order mark and trailing commas (spreadsheet exports) are accepted
+    (tmp_path / "bom.csv").write_text(
+        "\ufeffpacking,d,x,y,z\nSC,1e-3,5e-3,5e-3,5e-3,\n", encoding="utf-8"
+    )
+    (c,) = read_cases_csv(tmp_path / "bom.csv")
+    assert (c.packing, c.d, c.y) == ("SC", 1e-3, 5e-3)
+    # values beyond the header are refused, naming the physical line (after a blank one)
+    (tmp_path / "extra.csv").write_text("packing,d,x,y,z\n\nSC,1e-3,5e-3,5e-3,5e-3,7\n")
+    with pytest.raises(ValueError, match=r"line 3: 1 value\(s\) beyond the 5 header columns"):
+        read_cases_csv(tmp_path / "extra.csv")
+    # a value that is not a number names its column
+    (tmp_path / "nan.csv").write_text("packing,d,x,y,z\n\nSC,1e-3,5e-3,abc,5e-3\n")
+    with pytest.raises(ValueError, match=r"line 3: y='abc' is not a number"):
+        read_cases_csv(tmp_path / "nan.csv")
+
+
 def test_dataset_import_is_light():
     code = (
         "import sys, dragnet.dataset, dragnet.dataset._worker; "

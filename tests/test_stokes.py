@@ -1,12 +1,20 @@
 """Physics checks of the Stokes solver (SPEC §2)."""
 
+import dataclasses
 import json
 import math
 
 import numpy as np
 import pytest
 
-from dragnet.stokes import StokesParams, richardson, solve, solve_mesh
+from dragnet.stokes import (
+    ConvergenceLevel,
+    StokesParams,
+    analyse_levels,
+    richardson,
+    solve,
+    solve_mesh,
+)
 from dragnet.unitcells import MeshParams, UnitCell, mesh_cell
 
 pytestmark = pytest.mark.fem
@@ -75,6 +83,7 @@ def test_uniform_pressure_gives_zero_force(coarse_results, packing):
     p0 = 5.0
     res = solve_mesh(cm, StokesParams(solver="direct", dp=0.0, p_out=p0))
     assert np.isnan(res.small_drag_normalized)  # no ΔP·L² to normalise by
+    assert np.isnan(res.balance_error) and np.isnan(res.balance_error_variational)
     # exact in the discrete problem too (no inverted curved cell, exact quadrature of the
     # divergence terms): an inverted cell once made this flow a few % of a 1 Pa drop's
     small = np.array(res.force("small").F)
@@ -126,6 +135,7 @@ def test_out_of_core_direct_solve_gives_the_in_core_forces(coarse_results, tmp_p
     import os
     import subprocess
     import sys
+    import time
 
     cm, ref = coarse_results["BCC"]
     monkeypatch.setenv("MUMPS_OOC_TMPDIR", str(tmp_path))
@@ -144,17 +154,23 @@ def test_out_of_core_direct_solve_gives_the_in_core_forces(coarse_results, tmp_p
     mine = tmp_path / f"dragnet-mumps-{host}-{os.getpid()}-_mumps_0_xyz"
     # a dead pid here may be a live process of another node sharing the scratch directory
     other = tmp_path / f"dragnet-mumps-{host}x-{dead}-_mumps_0_abc"
-    for f in (stale, mine, other):
+    # a dead pid's file that is still fresh may be a live process's of another PID namespace
+    fresh = tmp_path / f"dragnet-mumps-{host}-{dead}-_mumps_0_new"
+    for f in (stale, mine, other, fresh):
         f.write_bytes(b"x")
+    old = time.time() - 3600
+    for f in (stale, mine, other):
+        os.utime(f, (old, old))
     assert ref.solver.ksp == "preonly+ldlt(mumps)"  # below the default threshold
     res = solve_mesh(cm, StokesParams(solver="direct", out_of_core_dofs=0))
     assert res.solver.ksp == "preonly+ldlt(mumps,ooc)"
     assert os.environ["MUMPS_OOC_PREFIX"] == f"dragnet-mumps-{host}-{os.getpid()}-"
     for fo, fi in zip(res.forces, ref.forces, strict=True):
         np.testing.assert_allclose(fo.F, fi.F, rtol=1e-10, atol=1e-12 * abs(fi.F[1]))
-    assert not stale.exists() and mine.exists() and other.exists()
+    assert not stale.exists() and mine.exists() and other.exists() and fresh.exists()
     # MUMPS removed its own factor files
-    assert sorted(f.name for f in tmp_path.iterdir()) == sorted([mine.name, other.name])
+    names = sorted(f.name for f in tmp_path.iterdir())
+    assert names == sorted([mine.name, other.name, fresh.name])
     with pytest.raises(ValueError, match="out_of_core_dofs=-1"):
         StokesParams(out_of_core_dofs=-1)
     monkeypatch.setenv("MUMPS_OOC_PREFIX", "mine-")  # the user's own prefix is kept
@@ -181,11 +197,97 @@ def test_direct_solver_options_reach_mumps_in_and_out_of_core(coarse_results, ou
     assert res.solver.residual < 1e-12
 
 
+@pytest.mark.parametrize(
+    ("kw", "needle"),
+    [
+        (dict(mode="slip"), "mode='slip' is not one of"),
+        (dict(solver="lu"), "solver='lu' is not one of"),
+        (dict(mu=0.0), "mu=0.0 must be a finite viscosity > 0"),
+        (dict(mu="1e-3"), "mu='1e-3' must be a real number"),
+        (dict(rtol=1.0), r"rtol=1.0 must be in \(0, 1\)"),
+        (dict(dp=float("inf")), "dp=inf must be finite"),
+        (dict(max_it=2.5), "max_it=2.5 must be an integer >= 1"),
+        (dict(max_it=True), "max_it=True must be an integer >= 1"),
+        (dict(direct_max_dofs=float("nan")), "direct_max_dofs=nan must be an integer >= 0"),
+        (dict(out_of_core_dofs=-1), "out_of_core_dofs=-1 must be an integer >= 0"),
+    ],
+)
+def test_stokes_params_refuse_bad_values(kw, needle):
+    with pytest.raises(ValueError, match=needle):
+        StokesParams(**kw)
+
+
+def test_stokes_params_take_numpy_numbers():
+    p = StokesParams(mu=np.float32(1e-3), dp=np.int64(2), max_it=np.int64(10))
+    assert type(p.mu) is float and type(p.dp) is float and type(p.max_it) is int
+    assert p.dp == 2.0 and p.max_it == 10
+
+
 def test_richardson_recovers_known_order():
     f = [1 + 0.3 * h**2 for h in (1.0, 1 / 1.3, 1 / 1.69)]
     p, finf, assumed = richardson(*f, 1.3)
     assert p == pytest.approx(2, rel=1e-9) and finf == pytest.approx(1, rel=1e-12)
     assert not assumed
+    # unequal ratios (what scaled size fields give): the same exact recovery
+    h = (1.0, 1 / 1.14, 1 / (1.14 * 1.17))
+    f = [1 + 0.3 * x**1.5 for x in h]
+    p, finf, assumed = richardson(*f, (1.14, 1.17))
+    assert p == pytest.approx(1.5, rel=1e-9) and finf == pytest.approx(1, rel=1e-12)
+    assert not assumed
+
+
+def test_richardson_clamps_low_orders_and_falls_back_on_oscillation():
+    # increments shrinking slowly (p = 0.3): extrapolated with the clamped 0.5, which is more
+    # cautious than an assumed 2 (the former rule)
+    f = [1 + 0.3 * x**0.3 for x in (1.0, 1 / 1.2, 1 / 1.44)]
+    p, finf, assumed = richardson(*f, 1.2)
+    assert p == pytest.approx(0.3, rel=1e-9) and assumed
+    assert finf == pytest.approx(f[2] + (f[2] - f[1]) / (1.2**0.5 - 1), rel=1e-12)
+    assert abs(finf - f[2]) > abs(f[2] + (f[2] - f[1]) / (1.2**2 - 1) - f[2])
+    # increments growing (a negative observed order): clamped to 0.5 as well
+    p, finf, assumed = richardson(1.0, 1.001, 1.005, 1.2)
+    assert p < 0 and assumed and finf == pytest.approx(1.005 + 0.004 / (1.2**0.5 - 1))
+    # oscillation: no observed order, the fallback one
+    p, finf, assumed = richardson(1.0, 1.01, 1.0, 1.2, fallback_order=2.0)
+    assert math.isnan(p) and assumed and finf == pytest.approx(1.0 - 0.01 / 0.44)
+    with pytest.raises(ValueError, match="ratio 1.0 must be finite and > 1"):
+        richardson(1.0, 1.1, 1.2, 1.0)
+    with pytest.raises(ValueError, match="fallback_order=0"):
+        richardson(1.0, 1.1, 1.2, 1.2, fallback_order=0)
+
+
+def test_analyse_levels_uses_effective_ratios_and_gci():
+    # h ∝ N^(-1/3): the cell counts, not the nominal scales, give the ratios
+    cells = [10_000, 15_000, 23_000]
+    h = [n ** (-1 / 3) for n in cells]
+    levels = [
+        ConvergenceLevel(
+            scale=s,
+            n_cells=n,
+            n_dofs=6 * n,
+            drag=2.0 * (1 + 40.0 * x**2),
+            drag_surface=0.0,
+            balance_error=0.0,
+            error_estimate=float("nan"),
+            wall_time_s=1.0,
+        )
+        for s, n, x in zip((1.0, 1 / 1.2, 1 / 1.44), cells, h, strict=True)
+    ]
+    st = analyse_levels(levels)
+    assert st.order == pytest.approx(2, rel=1e-9) and not st.assumed_order
+    assert st.extrapolated == pytest.approx(2.0, rel=1e-12)
+    assert st.ratios == pytest.approx(((1.5) ** (1 / 3), (23 / 15) ** (1 / 3)))
+    assert st.behaviour == "converging" and st.safety_factor == 1.25
+    for lv, x in zip(st.levels, h, strict=True):
+        assert lv.error_estimate == pytest.approx(40.0 * x**2, rel=1e-9)
+        assert lv.gci == pytest.approx(1.25 * lv.error_estimate)
+    # the two finest alike: flat, the finest is the estimate, the order an assumed one
+    same = dataclasses.replace(levels[2], drag=levels[1].drag)
+    flat = analyse_levels([*levels[:2], same])
+    assert flat.behaviour == "flat" and flat.assumed_order and flat.safety_factor == 3.0
+    assert flat.extrapolated == levels[1].drag and flat.levels[2].error_estimate == 0.0
+    with pytest.raises(ValueError, match="finer and finer"):
+        analyse_levels(levels[::-1])
 
 
 @pytest.mark.mpi

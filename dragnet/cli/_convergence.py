@@ -8,7 +8,7 @@ import sys
 
 from dragnet.unitcells import RESOLUTIONS
 
-from ._common import add_command, is_root, print_json, stdout_to_stderr
+from ._common import add_command, cell_record, is_root, print_json, stdout_to_stderr
 from ._mesh import add_cell_arguments, cell_from_args
 
 __all__ = ["register", "run"]
@@ -20,7 +20,7 @@ def register(subparsers) -> argparse.ArgumentParser:
         subparsers,
         "convergence",
         run,
-        help="mesh-convergence study of the small-sphere drag (observed order, Richardson)",
+        help="mesh-convergence study of the small-sphere drag (observed order, Richardson, GCI)",
     )
     add_cell_arguments(p)
     g = p.add_argument_group("study")
@@ -78,18 +78,37 @@ def run(args: argparse.Namespace) -> int:
     if not is_root():
         return 0
     rec = {
-        "packing": cell.packing,
-        "d": cell.small.diameter,
-        "pos": list(cell.small.center),
+        **cell_record(cell),
+        "mode": args.mode,
+        "base": args.base,
+        "base_params": dataclasses.asdict(RESOLUTIONS[args.base]),
         "ratio": args.ratio,
+        "coarsest": args.coarsest,
         "order": st.order,
         "assumed_order": st.assumed_order,
+        "order_used": st.order_used,
+        "effective_ratios": list(st.ratios),
+        "behaviour": st.behaviour,
+        "safety_factor": st.safety_factor,
         "extrapolated": st.extrapolated,
         "levels": [dataclasses.asdict(lv) for lv in st.levels],
     }
     if args.json:
         print_json(rec)
         return 0
+    used = "" if not st.assumed_order else f" (used {st.order_used:.3g}: {st.behaviour})"
+    print(
+        f"observed order {st.order:.3g}{used}, effective ratios "
+        + " and ".join(f"{r:.3f}" for r in st.ratios)
+        + f", extrapolated normalised drag {st.extrapolated:.6e}"
+    )
+    for lv in st.levels:
+        print(
+            f"  scale {lv.scale:.3f}: {lv.n_cells} cells, {lv.n_dofs} dofs, drag {lv.drag:.6e}"
+            f", est. error {100 * lv.error_estimate:.2f} % (GCI {100 * lv.gci:.2f} %), "
+            f"balance {lv.balance_error:.2e}"
+        )
+    return 0
     print(
         f"observed order {st.order:.3g}{' (unusable: p=2 assumed)' if st.assumed_order else ''},"
         f" extrapolated normalised drag {st.extrapolated:.6e}"

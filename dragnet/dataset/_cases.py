@@ -92,6 +92,10 @@ def random_cases(
     return out
 
 
+#: DictReader key of the values beyond the header (a trailing comma gives an empty one)
+_EXTRA = "\0extra"
+
+
 def read_cases_csv(path: str | os.PathLike) -> list[GridCase]:
     """Cases from a CSV file with the columns ``packing, d, x, y, z`` (metres).
 
@@ -102,8 +106,9 @@ def read_cases_csv(path: str | os.PathLike) -> list[GridCase]:
     not a number or an unknown packing raises :class:`ValueError` naming the line.
     """
     path = os.fspath(path)
-    with open(path, newline="", encoding="utf-8") as f:
-        reader = csv.DictReader(f)
+    # utf-8-sig: a byte-order mark (spreadsheet exports) is not part of the first column name
+    with open(path, newline="", encoding="utf-8-sig") as f:
+        reader = csv.DictReader(f, restkey=_EXTRA)
         cols = [c.strip() for c in (reader.fieldnames or [])]
         missing = [c for c in ("packing", "d", "x", "y", "z") if c not in cols]
         if missing:
@@ -111,15 +116,24 @@ def read_cases_csv(path: str | os.PathLike) -> list[GridCase]:
                 f"{path}: missing column(s) {missing}; need packing,d,x,y,z (case_id optional)"
             )
         out = []
-        for lineno, row in enumerate(reader, start=2):
+        for row in reader:
+            lineno = reader.line_num  # physical line: right after skipped blank lines too
+            extra = [v for v in row.pop(_EXTRA, []) if (v or "").strip()]
             row = {(k or "").strip(): (v or "").strip() for k, v in row.items()}
-            if not any(row.values()):
+            if not any(row.values()) and not extra:
                 continue
             try:
+                if extra:
+                    raise ValueError(
+                        f"{len(extra)} value(s) beyond the {len(cols)} header columns: {extra!r}"
+                    )
                 packing = _check_packing(row["packing"])
                 vals = []
                 for k in "dxyz":
-                    v = float(row[k])
+                    try:
+                        v = float(row[k])
+                    except ValueError:
+                        raise ValueError(f"{k}={row[k]!r} is not a number (metres)") from None
                     if not math.isfinite(v):
                         raise ValueError(f"{k}={row[k]!r} is not finite")
                     vals.append(v)

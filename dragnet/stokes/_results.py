@@ -2,9 +2,9 @@
 
 from __future__ import annotations
 
+import math
+import numbers
 from dataclasses import asdict, dataclass, field, replace
-
-import numpy as np
 
 from dragnet.unitcells import MeshStats
 
@@ -72,18 +72,29 @@ class StokesParams:
             raise ValueError(
                 f"solver={self.solver!r} is not one of ('auto', 'iterative', 'direct')"
             )
-        for name in ("mu", "rtol"):
+
+        def real(name):
             v = getattr(self, name)
-            if not (np.isfinite(v) and v > 0):
-                raise ValueError(f"{name}={v!r} must be a finite number > 0")
+            if isinstance(v, bool) or not isinstance(v, numbers.Real):
+                raise ValueError(f"{name}={v!r} must be a real number")
+            object.__setattr__(self, name, float(v))
+            return float(v)
+
+        mu = real("mu")
+        if not (math.isfinite(mu) and mu > 0):
+            raise ValueError(f"mu={mu!r} must be a finite viscosity > 0 Pa·s")
+        rtol = real("rtol")
+        # rtol >= 1 would stop GMRES at iteration 0 with x = 0, "converged"
+        if not (0 < rtol < 1):
+            raise ValueError(f"rtol={rtol!r} must be in (0, 1)")
         for name in ("dp", "p_out"):
-            if not np.isfinite(getattr(self, name)):
-                raise ValueError(f"{name}={getattr(self, name)!r} must be finite")
-        if self.max_it < 1:
-            raise ValueError(f"max_it={self.max_it!r} must be >= 1")
-        for name in ("direct_max_dofs", "out_of_core_dofs"):
-            if getattr(self, name) < 0:
-                raise ValueError(f"{name}={getattr(self, name)!r} must be >= 0")
+            if not math.isfinite(real(name)):
+                raise ValueError(f"{name}={getattr(self, name)!r} must be finite (Pa)")
+        for name, low in (("max_it", 1), ("direct_max_dofs", 0), ("out_of_core_dofs", 0)):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, numbers.Integral) or v < low:
+                raise ValueError(f"{name}={v!r} must be an integer >= {low}")
+            object.__setattr__(self, name, int(v))
 
 
 @dataclass(frozen=True)

@@ -247,8 +247,10 @@ def solve_mesh(
             )
         )
     total = dp * L**2
-    bal_s = abs(sum(f.F_surface[1] for f in forces) - total) / abs(total) if total else 0.0
-    bal_v = abs(sum(f.F[1] for f in forces) - total) / abs(total) if total else 0.0
+    # relative to ΔP·L²: undefined without a pressure drop (NaN, as the normalised drags)
+    nan = float("nan")
+    bal_s = abs(sum(f.F_surface[1] for f in forces) - total) / abs(total) if total else nan
+    bal_v = abs(sum(f.F[1] for f in forces) - total) / abs(total) if total else nan
     U = flux / L**2
     t_forces = time.perf_counter() - t1
     total_t = time.perf_counter() - t0 + t_mesh
@@ -441,6 +443,12 @@ def _describe(ksp):
 
 #: File-name prefix of MUMPS's out-of-core factor files (followed by the process id).
 _OOC_PREFIX = "dragnet-mumps-"
+#: Out-of-core files of a process not running here are removed once this old [s]: a process
+#: of another PID namespace (a container sharing the host name and /tmp) may still use its
+#: files, but only for the seconds between its factorisation and its solve.
+_OOC_STALE_AGE = 900.0
+#: A solution whose true relative residual exceeds this (or 100 × rtol) is refused.
+_RESIDUAL_LIMIT = 1e-6
 
 
 def _ooc_host() -> str:
@@ -454,7 +462,8 @@ def _mumps_out_of_core_env() -> None:
     """Point MUMPS's out-of-core files at the temporary directory, named by host and process.
 
     MUMPS deletes its files when the factorisation is destroyed; a process killed meanwhile
-    leaves them behind, so files of this host's processes that no longer run are removed
+    leaves them behind, so files of this host's processes that no longer run are removed once
+    they are 15 minutes old
     (the host in the name keeps a shared scratch directory safe: another node's files are
     never touched). ``MUMPS_OOC_TMPDIR`` and a ``MUMPS_OOC_PREFIX`` of the user's are respected.
     """
@@ -471,6 +480,8 @@ def _mumps_out_of_core_env() -> None:
         pid = f.name[len(mine) :].split("-", 1)[0]
         if pid.isdigit() and Path("/proc/self").exists() and not Path(f"/proc/{pid}").exists():
             try:
+                if time.time() - f.stat().st_mtime < _OOC_STALE_AGE:
+                    continue
                 f.unlink()
                 log.info("removed stale MUMPS out-of-core file %s", f)
             except OSError:  # another process's, or already gone
@@ -514,7 +525,7 @@ def _solve_linear(a_form, L_form, a_ufl, bcs, V, Q, mu, dx, kind, params, mpcs):
             for bs in b.getNestSubVecs():
                 bs.ghostUpdate(addv=PETSc.InsertMode.ADD, mode=PETSc.ScatterMode.REVERSE)
             fp.set_bc_nest(b, bcs_L)
-        nsp = None
+        nsp = null = None
     else:
         import dolfinx_mpc
 
@@ -548,57 +559,74 @@ def _solve_linear(a_form, L_form, a_ufl, bcs, V, Q, mu, dx, kind, params, mpcs):
     t_asm = time.perf_counter() - t0
 
     t0 = time.perf_counter()
+    ksp = res = None
     x = b.duplicate()
-    if kind == "direct":
-        ksp = PETSc.KSP().create(comm)
-        ksp.setOperators(A)
-        ksp.setType("preonly")
-        pc = ksp.getPC()
-        # the block system is symmetric (BCs are applied symmetrically by lifting), so MUMPS
-        # can factor it as LDL^T (sym=2); options prefix dragnet_direct_ for tuning
-        A.setOption(PETSc.Mat.Option.SYMMETRIC, True)
-        ksp.setOptionsPrefix("dragnet_direct_")
-        pc.setType("cholesky")
-        pc.setFactorSolverType("mumps")
-        ooc = A.getSize()[0] > params.out_of_core_dofs
-        if ooc:  # factors on disk: they are most of a direct solve's memory
-            _mumps_out_of_core_env()
-            pc.setFactorSetUpSolverType()
-            F = pc.getFactorMatrix()
-            # a factor made here has no prefix (one made in the solve takes the PC's): without
-            # it the user's -dragnet_direct_mat_mumps_* options would not reach MUMPS
-            F.setOptionsPrefix(ksp.getOptionsPrefix())
-            F.setMumpsIcntl(22, 1)
-            del F  # a live reference would keep the factors (and their files) after reset()
-        ksp.setFromOptions()
-        ksp.solve(b, x)
-        its, desc = 1, "preonly+ldlt(mumps,ooc)" if ooc else "preonly+ldlt(mumps)"
-    else:
-        ksp = _ksp_iterative(comm, A, P, params)
-        ksp.solve(b, x)
-        its, desc = ksp.getIterationNumber(), _describe(ksp)
-    reason = ksp.getConvergedReason()
-    res = b.duplicate()
-    A.mult(x, res)
-    res.axpy(-1.0, b)
-    if nsp is not None:
-        nsp.remove(res)
-    bnorm = b.norm()
-    rel = res.norm() / bnorm if bnorm > 0 else res.norm()
-    t_solve = time.perf_counter() - t0
 
     def free():
         # free the PETSc objects now: left to the garbage collector, the MUMPS factors and
         # matrices of a sweep worker pile up (~1 GB per production case)
-        ksp.getPC().reset()  # the factors (the PC wrapper alone does not release them)
-        for obj in (ksp, A, P, b, x, res, nsp):
+        if ksp is not None:
+            ksp.getPC().reset()  # the factors (the PC wrapper alone does not release them)
+        for obj in (ksp, A, P, b, x, res, nsp, null):
             if obj is not None:
                 obj.destroy()
+
+    try:
+        if kind == "direct":
+            ksp = PETSc.KSP().create(comm)
+            ksp.setOperators(A)
+            ksp.setType("preonly")
+            pc = ksp.getPC()
+            # the block system is symmetric (BCs are applied symmetrically by lifting), so
+            # MUMPS can factor it as LDL^T (sym=2); options prefix dragnet_direct_ for tuning
+            A.setOption(PETSc.Mat.Option.SYMMETRIC, True)
+            ksp.setOptionsPrefix("dragnet_direct_")
+            pc.setType("cholesky")
+            pc.setFactorSolverType("mumps")
+            ooc = A.getSize()[0] > params.out_of_core_dofs
+            if ooc:  # factors on disk: they are most of a direct solve's memory
+                _mumps_out_of_core_env()
+                pc.setFactorSetUpSolverType()
+                F = pc.getFactorMatrix()
+                # a factor made here has no prefix (one made in the solve takes the PC's):
+                # without it the user's -dragnet_direct_mat_mumps_* options would not reach
+                # MUMPS
+                F.setOptionsPrefix(ksp.getOptionsPrefix())
+                F.setMumpsIcntl(22, 1)
+                del F  # a live reference would keep the factors (and files) after reset()
+            ksp.setFromOptions()
+            ksp.solve(b, x)
+            its, desc = 1, "preonly+ldlt(mumps,ooc)" if ooc else "preonly+ldlt(mumps)"
+        else:
+            ksp = _ksp_iterative(comm, A, P, params)
+            ksp.solve(b, x)
+            its, desc = ksp.getIterationNumber(), _describe(ksp)
+        reason = ksp.getConvergedReason()
+        res = b.duplicate()
+        A.mult(x, res)
+        res.axpy(-1.0, b)
+        if nsp is not None:
+            nsp.remove(res)
+        bnorm = b.norm()
+        rel = res.norm() / bnorm if bnorm > 0 else res.norm()
+    except BaseException:
+        free()
+        raise
+    t_solve = time.perf_counter() - t0
 
     if reason < 0:
         free()
         raise RuntimeError(
             f"{desc} did not converge (reason {reason}, relative residual {rel:.3e})"
+        )
+    # the true residual, whatever the solver said: a poor factorisation or a stopping test
+    # met too early must not pass as a solution (direct: ~1e-14; iterative: ~rtol)
+    limit = max(_RESIDUAL_LIMIT, 100.0 * params.rtol) if kind != "direct" else _RESIDUAL_LIMIT
+    if not rel <= limit:
+        free()
+        raise RuntimeError(
+            f"{desc}: relative residual {rel:.3e} of the solution exceeds {limit:.1e} "
+            f"(reason {reason}); the forces would not be trustworthy"
         )
 
     uh = fem.Function(mpcs[0].function_space if mpcs else V)
