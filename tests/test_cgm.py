@@ -54,6 +54,24 @@ def test_vector_drags_and_shapes():
     np.testing.assert_allclose(shares, [[0.25, 0.75], [0.5, 0.5]])
 
 
+def test_scalar_or_vector_gradient_whatever_the_number_of_particles():
+    vol, n = np.array([1.0, 2.0, 3.0]), 0.5
+    g = np.array([-1.0, -2.0, -3.0])
+    # three scalars, one per particle
+    np.testing.assert_allclose(cgm_v_drag(g, vol, n, vector=False), [2.0, 8.0, 18.0])
+    # one vector for the three particles: (3, 3), row i = −g V_i / (1 − n)
+    f = cgm_v_drag(g, vol, n, vector=True)
+    assert f.shape == (3, 3)
+    np.testing.assert_allclose(f, -np.outer(vol, g) / (1 - n))
+    # unambiguous shapes are inferred: one vector for 2 or 4 particles, a vector per particle
+    assert cgm_v_drag(g, vol[:2], n).shape == (2, 3)
+    assert cgm_v_drag(g, np.ones(4), n).shape == (4, 3)
+    assert cgm_v_drag(np.tile(g, (3, 1)), vol, n).shape == (3, 3)
+    assert cgm_v_drag(g, 1.0, n).shape == (3,)
+    v = np.array([[0.0, 1e-3, 0.0]] * 3)
+    assert darcy_total_drag(v, [1.0, 2.0, 3.0], 1e-3).shape == (3, 3)
+
+
 def test_darcy_total_drag_is_pressure_drop_times_area():
     K, dh = 1e-3, 0.5  # head drop over a 1 cm column of section 1 cm²
     i = dh / L
@@ -91,7 +109,15 @@ def test_specific_surface_binary_matches_direct_sum():
         (lambda: cgm_v_share([0.0, 0.0]), "sum to zero"),
         (lambda: cgm_v_drag(1.0, 1.0, 1.2), r"porosity must be in \[0, 1\)"),
         (lambda: kozeny_carman_conductivity(0.4, 0.0, 2500.0), "specific_surface"),
-        (lambda: darcy_total_drag(1.0, 1.0, 0.0), "conductivity must be > 0"),
+        (lambda: darcy_total_drag(1.0, 1.0, 0.0), "conductivity must be finite and > 0"),
+        (lambda: kozeny_carman_conductivity(0.3, 10.0, rho_s=0.0), "rho_s=0.0 must be finite"),
+        (lambda: cgm_s_drag(-1.0, 1e-6, 0.4, 0.0, 2500.0), "specific_surface must be finite"),
+        (lambda: cgm_s_drag(-1.0, 1e-6, 0.4, 10.0, -1.0), "rho_s=-1.0 must be finite and > 0"),
+        (lambda: cgm_v_drag(-1.0, -1e-9, 0.4), "volume must be finite and >= 0"),
+        (lambda: specific_surface_binary(0.4, 0.3, 0.0, 1e-4, 2500.0), "R=0.0 must be"),
+        # three particles and three values: one vector or three scalars? must be said
+        (lambda: cgm_v_drag([-1.0, -2.0, -3.0], [1.0, 2.0, 3.0], 0.4), "pass vector=True"),
+        (lambda: cgm_v_drag([-1.0, -2.0], [1.0, 2.0], 0.4, vector=True), "last axis of 3"),
         (lambda: kozeny_carman_conductivity(0.4, 10.0, 2500.0, A=-1.0), "A = -1.0 must be > 0"),
         (lambda: kozeny_carman_conductivity(0.0, 10.0, 2500.0), r"in \(0, 1\).*got 0.0"),
     ],

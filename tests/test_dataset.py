@@ -245,6 +245,39 @@ def _fake_ok_record(cid, name, mp):
     return rec
 
 
+def test_consolidate_refuses_a_non_dataset_folder_and_warns_of_mixtures(tmp_path, caplog):
+    import dataclasses
+    import logging
+
+    from dragnet.dataset import consolidate
+    from dragnet.unitcells import RESOLUTIONS
+
+    (tmp_path / "real.csv").write_text("keep me\n")
+    with pytest.raises(ValueError, match="not a dataset folder \\(no records/"):
+        consolidate(tmp_path, tmp_path / "real.csv")
+    assert (tmp_path / "real.csv").read_text() == "keep me\n"
+    out = tmp_path / "ds"
+    prod = dataclasses.asdict(RESOLUTIONS["production"])
+    coarse = dataclasses.asdict(RESOLUTIONS["coarse"])
+    for cid, mp, x in (("A", prod, 1e-3), ("B", prod, 1e-3), ("C", coarse, 2e-3)):
+        rec = _fake_ok_record(cid, "production", mp)
+        rec.update(packing="SC", x=x, y=5e-3, z=5e-3)
+        write_record(out / "records", rec)
+    with caplog.at_level(logging.WARNING, logger="dragnet.dataset"):
+        cons = consolidate(out)
+    assert cons.rows == 3
+    assert "1 placement(s) stored under several case ids (first: ['A', 'B'])" in caplog.text
+    assert "the SC records were made with 2 different settings" in caplog.text
+
+
+def test_sweep_refuses_a_start_method_whose_workers_cannot_check_their_parent(tmp_path):
+    from dragnet.dataset import Sweep
+
+    with pytest.raises(ValueError, match="mp_context='forkserver' is not one of"):
+        Sweep(tmp_path / "s", [GOOD[0]], resolution=RES, mp_context="forkserver")
+    assert not (tmp_path / "s").exists()
+
+
 def test_relabel_names_records_after_their_own_mesh_settings(tmp_path):
     # "production" moved to finer settings: records computed with the first ones (stored
     # without the newer MeshParams fields) become "production-v1", and records of the new
@@ -392,6 +425,9 @@ def test_cli_case_sources_and_bad_input(tmp_path):
         (["--random", "-1", "--packing", "SC"], "--random=-1 must be >= 0"),
         (["--cases", tmp_path / "missing.csv", "--status"], "missing.csv': no such file"),
         (["--consolidate-only", "--csv", tmp_path / "adir"], "is a directory"),
+        # a clearance that leaves no valid placement: said, not reported as a complete sweep
+        (["--grid", "FCC", "--clearance", "0.01"], "no cases to run: the selection is empty"),
+        (["--random", "3", "--packing", "FCC", "--clearance", "0.01"], "no valid FCC placement"),
     ]:
         r = run_cli(*args, "--out", tmp_path / "x")
         assert r.returncode == 2 and needle in r.stderr, (args, r.stderr)
@@ -481,6 +517,37 @@ def test_csv_schema(local_sweep):
             assert v == (
                 rec[name] if rec[name] is not None else ("" if col.dtype == "str" else None)
             ), name
+
+
+def test_run_case_with_a_non_finite_solution_is_a_failed_record(monkeypatch):
+    # a solve that returns NaN must not be stored as ok (resume would trust it)
+    import types
+
+    import dragnet.stokes
+
+    def fake_solve(cell, resolution, params, comm=None):
+        nan = float("nan")
+        force = types.SimpleNamespace(F=(0.0, nan, 0.0))
+        diag = dict(flux=1.0, permeability=1.0, balance_error=nan, balance_error_variational=0.0)
+        diag.update(n_cells=10, n_dofs=60, iterations=1, residual=1e-15)
+        return types.SimpleNamespace(
+            force=lambda name: force,
+            small_drag_normalized=nan,
+            small_drag_surface_normalized=nan,
+            porosity=0.5,
+            diagnostics=lambda: diag,
+            mesh_params={},
+            versions={},
+        )
+
+    from dragnet.dataset import run_case
+
+    monkeypatch.setattr(dragnet.stokes, "solve", fake_solve)
+    rec = run_case(GOOD[0], RES, CLEARANCE)
+    assert rec["status"] == "failed", rec
+    assert rec["error"].startswith("FloatingPointError: non-finite fem_drag=nan, fem_fy=nan")
+    assert "balance_error=nan" in rec["error"] and rec["fem_drag"] is None
+    json.dumps(rec, allow_nan=False)
 
 
 @pytest.mark.fem

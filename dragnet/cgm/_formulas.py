@@ -34,6 +34,33 @@ GAMMA_W = RHO_W * G  #: unit weight of water [N/m³]
 MU_WATER = 1.0e-3  #: dynamic viscosity of water [Pa·s]
 
 
+def _along(g: np.ndarray, scale: np.ndarray, vector: bool | None, what: str) -> np.ndarray:
+    """``g × scale`` for a scalar or a vector (trailing axis of 3) field ``g``.
+
+    ``vector=None`` infers it: ``g`` is a vector field when its last axis has length 3 and it
+    has one more axis than ``scale`` (or ``scale`` is a scalar, or a list of other than 3
+    particles with one vector for all). With 3 particles and 3 values it cannot tell: then
+    ``vector`` must be given.
+    """
+    if vector is None:
+        if g.ndim == 0 or g.shape[-1] != 3:
+            vector = False
+        elif g.ndim == scale.ndim + 1 or scale.ndim == 0:
+            vector = True
+        elif g.ndim == scale.ndim and scale.shape[-1] == 3:
+            raise ValueError(
+                f"{what} of shape {g.shape} with 3 particles: one vector for all or one "
+                "scalar per particle? pass vector=True or vector=False"
+            )
+        else:
+            vector = g.ndim == 1  # one vector for all of N != 3 particles
+    if vector:
+        if g.ndim == 0 or g.shape[-1] != 3:
+            raise ValueError(f"vector=True needs {what} with a last axis of 3, got {g.shape}")
+        return g * scale[..., None]
+    return g * scale
+
+
 def _shares(x: np.ndarray, axis: int) -> np.ndarray:
     x = np.asarray(x, dtype=float)
     if np.any(~np.isfinite(x)) or np.any(x < 0):
@@ -85,7 +112,7 @@ def cgm_s_share(areas, axis: int = -1) -> np.ndarray:
     return _shares(areas, axis)
 
 
-def cgm_v_drag(pressure_gradient, volume, porosity) -> np.ndarray:
+def cgm_v_drag(pressure_gradient, volume, porosity, *, vector: bool | None = None) -> np.ndarray:
     r"""CGM-V drag on a particle [N].
 
     .. math:: \mathbf F_{Dp} = \frac{-(\nabla P - \rho_w \mathbf g)}{1 - n} V_p
@@ -102,42 +129,59 @@ def cgm_v_drag(pressure_gradient, volume, porosity) -> np.ndarray:
         Particle volume [m³].
     porosity : array_like
         Porosity n of the REV, in [0, 1).
+    vector : bool, optional
+        Whether ``pressure_gradient`` is a vector field (last axis of 3); inferred when
+        unambiguous (see the module's ``_along``), required for 3 particles and 3 values.
     """
     n = _check_porosity(porosity)
     gp = np.asarray(pressure_gradient, dtype=float)
-    scale = np.asarray(volume, dtype=float) / (1.0 - n)
-    return -gp * (scale[..., None] if gp.ndim and gp.shape[-1] == 3 else scale)
+    v = np.asarray(volume, dtype=float)
+    if np.any(~np.isfinite(v)) or np.any(v < 0):
+        raise ValueError(f"volume must be finite and >= 0 m³, got min {float(np.min(v))!r}")
+    return -_along(gp, v / (1.0 - n), vector, "pressure_gradient")
 
 
-def cgm_s_drag(pressure_gradient, area, porosity, specific_surface, rho_s) -> np.ndarray:
+def cgm_s_drag(
+    pressure_gradient, area, porosity, specific_surface, rho_s, *, vector: bool | None = None
+) -> np.ndarray:
     r"""CGM-S drag on a particle [N].
 
     .. math:: \mathbf F_{Dp} = \frac{-(\nabla P - \rho_w \mathbf g)}{\rho_s (1 - n) S_s} A_p
 
     Eq. 5.12 of the study (eq. 5.11 with the specific surface S_s = total surface / total
-    solid mass).
+    solid mass). The study calls A_p the projected area, but eq. 5.12 only holds with the
+    same measure as S_s: ``area`` is the particle's full surface (πd² for a sphere), and
+    passing the projected πd²/4 gives a drag 4 times too small.
 
     Parameters
     ----------
     pressure_gradient : array_like
         Driving gradient ∇P − ρ_w g [Pa/m], scalar or (..., 3).
     area : array_like
-        Particle surface A_p [m²].
+        Particle surface A_p [m²] (full surface, see above).
     porosity : array_like
         Porosity of the REV.
     specific_surface : array_like
-        S_s of the REV [m²/kg].
+        S_s of the REV [m²/kg], > 0.
     rho_s : float
-        Solid density [kg/m³].
+        Solid density [kg/m³], > 0.
+    vector : bool, optional
+        As for :func:`cgm_v_drag`.
     """
     n = _check_porosity(porosity)
     gp = np.asarray(pressure_gradient, dtype=float)
-    scale = np.asarray(area, dtype=float) / (rho_s * (1.0 - n) * np.asarray(specific_surface))
-    return -gp * (scale[..., None] if gp.ndim and gp.shape[-1] == 3 else scale)
+    rho_s = _positive("rho_s", rho_s, "kg/m³")
+    ss = np.asarray(specific_surface, dtype=float)
+    if np.any(~(ss > 0)) or np.any(~np.isfinite(ss)):
+        raise ValueError(f"specific_surface must be finite and > 0 m²/kg, got {specific_surface!r}")
+    a = np.asarray(area, dtype=float)
+    if np.any(~np.isfinite(a)) or np.any(a < 0):
+        raise ValueError(f"area must be finite and >= 0 m², got min {float(np.min(a))!r}")
+    return -_along(gp, a / (rho_s * (1.0 - n) * ss), vector, "pressure_gradient")
 
 
 def darcy_velocity(conductivity, head_gradient) -> np.ndarray:
-    """Darcy (superficial) velocity [m/s], ``v = −K ∇h`` (eq. 5.4, eq. 3.6).
+    """Darcy (superficial) velocity [m/s], ``v = −K ∇h`` (eqs. 5.4, 4.1; 3.7 in 1-D).
 
     Parameters
     ----------
@@ -149,7 +193,9 @@ def darcy_velocity(conductivity, head_gradient) -> np.ndarray:
     return -np.asarray(conductivity, dtype=float) * np.asarray(head_gradient, dtype=float)
 
 
-def darcy_total_drag(velocity, volume, conductivity, gamma_w: float = GAMMA_W) -> np.ndarray:
+def darcy_total_drag(
+    velocity, volume, conductivity, gamma_w: float = GAMMA_W, *, vector: bool | None = None
+) -> np.ndarray:
     """Total drag on the particles of an REV [N], ``F_D = γ_w V v / K`` (eq. 5.7).
 
     Eq. 5.7 gives the force on the fluid, ``−γ_w V v / K``; the drag on the particles is its
@@ -165,17 +211,21 @@ def darcy_total_drag(velocity, volume, conductivity, gamma_w: float = GAMMA_W) -
         Hydraulic conductivity K [m/s].
     gamma_w : float
         Unit weight of water [N/m³].
+    vector : bool, optional
+        Whether ``velocity`` is a vector field (last axis of 3); as for :func:`cgm_v_drag`.
     """
     v = np.asarray(velocity, dtype=float)
     k = np.asarray(conductivity, dtype=float)
-    if np.any(k <= 0):
-        raise ValueError(f"conductivity must be > 0, got min {float(np.min(k))!r}")
-    scale = gamma_w * np.asarray(volume, dtype=float) / k
-    return v * (scale[..., None] if v.ndim and v.shape[-1] == 3 and np.ndim(scale) else scale)
+    if np.any(~(k > 0)) or np.any(~np.isfinite(k)):
+        raise ValueError(f"conductivity must be finite and > 0 m/s, got min {float(np.min(k))!r}")
+    vol = np.asarray(volume, dtype=float)
+    if np.any(~np.isfinite(vol)) or np.any(vol < 0):
+        raise ValueError(f"volume must be finite and >= 0 m³, got min {float(np.min(vol))!r}")
+    return _along(v, _positive("gamma_w", gamma_w, "N/m³") * vol / k, vector, "velocity")
 
 
 def specific_surface(areas, volumes, rho_s) -> np.ndarray:
-    """Specific surface S_s = total surface / total solid mass [m²/kg] (eqs. 4.12, 5.12).
+    """Specific surface S_s = total surface / total solid mass [m²/kg] (eq. 4.11; in 5.12).
 
     Parameters
     ----------
@@ -184,9 +234,10 @@ def specific_surface(areas, volumes, rho_s) -> np.ndarray:
     rho_s : float
         Solid density [kg/m³].
     """
+    rho_s = _positive("rho_s", rho_s, "kg/m³")
     a = np.sum(np.asarray(areas, dtype=float), axis=-1)
     v = np.sum(np.asarray(volumes, dtype=float), axis=-1)
-    if np.any(v <= 0):
+    if np.any(~(v > 0)):
         raise ValueError("the particles have no volume")
     return a / (rho_s * v)
 
@@ -211,8 +262,9 @@ def kozeny_carman_conductivity(
     ρ_s = 2500 kg/m³), which corresponds to A = 10^0.5 ≈ 3.16 (Chapuis & Aubertin's constant).
     The range 0.29–0.51 quoted with eq. 4.8 is that of log₁₀ A: eq. 2.11 of the thesis writes
     the same law as log K = A_c + log[n³ / ((1 − n)² S_s² D_R²)], so A = 10^A_c ≈ 1.95–3.24.
-    An ``A`` below 1 is most likely A_c passed for A (K 5–8 times too small) and is warned
-    about.
+    The default therefore gives K = 8.3e-4 m/s for that layer, 38 % below the thesis's value:
+    reproduce Chapters 3–4 with ``A = 10**0.5``. An ``A`` below 1 is most likely A_c passed
+    for A (K 5–8 times too small) and is warned about.
 
     Parameters
     ----------
@@ -247,7 +299,7 @@ def kozeny_carman_conductivity(
             UserWarning,
             stacklevel=2,
         )
-    dr = rho_s / rho_w
+    dr = _positive("rho_s", rho_s, "kg/m³") / _positive("rho_w", rho_w, "kg/m³")
     return A * n**3 / (dr**2 * ss**2 * (1 - n) ** 2)
 
 
@@ -271,12 +323,21 @@ def specific_surface_binary(porosity, omega, R, r, rho_s: float) -> np.ndarray:
     om = np.asarray(omega, dtype=float)
     if np.any(om < 0) or np.any(om > 1 - n + 1e-12):
         raise ValueError(f"omega must be in [0, 1 - n], got {omega!r}")
+    R, r = _positive("R", R, "m"), _positive("r", r, "m")
+    rho_s = _positive("rho_s", rho_s, "kg/m³")
     return (3 * om / R + 3 * (1 - n - om) / r) / (rho_s * (1 - n))
 
 
 def permeability_from_conductivity(conductivity, rho_w: float = RHO_W, mu: float = MU_WATER, g=G):
     """Intrinsic permeability k = K μ / (ρ_w g) [m²]."""
     return np.asarray(conductivity, dtype=float) * mu / (rho_w * g)
+
+
+def _positive(name: str, value, unit: str) -> float:
+    v = float(value)
+    if not (math.isfinite(v) and v > 0):
+        raise ValueError(f"{name}={value!r} must be finite and > 0 {unit}")
+    return v
 
 
 def _check_porosity(porosity) -> np.ndarray:

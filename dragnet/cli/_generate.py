@@ -232,6 +232,12 @@ def run(args: argparse.Namespace) -> int:
     if args.workers < 1:
         raise ValueError(f"--workers={args.workers} must be >= 1")
     cases = _cases(args)
+    if not cases and args.limit != 0 and getattr(args, "random", None) != 0:
+        # e.g. a clearance that leaves no valid grid placement: say so, do not report "complete"
+        raise ValueError(
+            f"no cases to run: the selection is empty (with --clearance={args.clearance} m no "
+            "placement of it is valid; the study's cases use 2e-5 m)"
+        )
     progress = False if args.no_progress else (True if args.progress else None)
     sweep = Sweep(
         args.out,

@@ -74,9 +74,14 @@ def random_cases(
     skel = UnitCell(CellParams(p, clearance=clearance))
     out: list[GridCase] = []
     seen: set[str] = set()
-    for _ in range(10_000):
+    for k in range(10_000):
         if len(out) >= n:
             break
+        if k == 64 and not out:  # nothing valid in 65k draws: the clearance leaves no room
+            raise ValueError(
+                f"no valid {p} placement in {64 * batch} random draws with clearance="
+                f"{clearance!r} m: use a smaller clearance (the study's cases use 2e-5 m)"
+            )
         draw = np.round(rng.uniform(lo, hi, size=(batch, 4)), _RANDOM_DECIMALS)
         ok = skel.valid_mask(draw[:, 1:], draw[:, 0] / 2)
         for d, x, y, z in draw[ok]:
@@ -88,7 +93,7 @@ def random_cases(
             if len(out) >= n:
                 break
     else:
-        raise RuntimeError(f"could not draw {n} valid {p} cases (clearance={clearance})")
+        raise ValueError(f"could not draw {n} valid {p} cases (clearance={clearance!r} m)")
     return out
 
 

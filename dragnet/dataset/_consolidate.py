@@ -11,7 +11,7 @@ from pathlib import Path
 
 from ._record import atomic_write_bytes
 from ._schema import COLUMNS, SCHEMA
-from ._sweep import scan_records
+from ._sweep import _stored_mesh_params, scan_records
 
 __all__ = ["consolidate", "Consolidation", "read_dataset_csv"]
 
@@ -78,6 +78,44 @@ def _add_faxen(rows: list[dict]) -> None:
             r["faxen"] = float(v)
 
 
+def _warn_mixed(rows: list[dict], out_dir: Path) -> None:
+    """Warn about one placement under several ids, and mixed settings within a packing."""
+    where = {}
+    for r in rows:
+        if r.get("d") is None:
+            continue
+        key = (r.get("packing"), r.get("d"), r.get("x"), r.get("y"), r.get("z"))
+        where.setdefault(key, []).append(r["case_id"])
+    dup = [ids for ids in where.values() if len(ids) > 1]
+    if dup:
+        log.warning(
+            "%s: %d placement(s) stored under several case ids (first: %s): they would count "
+            "twice in a training split",
+            out_dir,
+            len(dup),
+            dup[0],
+        )
+    settings = {}
+    for r in rows:
+        if r.get("status") != "ok":
+            continue
+        mp = _stored_mesh_params(r.get("mesh_params") or "")
+        # compared as they mesh this packing (a factor for another packing changes nothing)
+        mesh = repr(mp.for_packing(r["packing"])) if mp is not None else r.get("mesh_params")
+        key = (r.get("resolution"), mesh, r.get("clearance"), r.get("mode"))
+        key += (r.get("dp"), r.get("mu"))
+        settings.setdefault(r.get("packing"), {}).setdefault(key, []).append(r["case_id"])
+    for pk, by in settings.items():
+        if len(by) > 1:
+            log.warning(
+                "%s: the %s records were made with %d different settings (resolution, mesh, "
+                "clearance, mode, dp, mu); see their columns",
+                out_dir,
+                pk,
+                len(by),
+            )
+
+
 def consolidate(
     out_dir: str | os.PathLike,
     csv_path: str | os.PathLike | None = None,
@@ -105,11 +143,15 @@ def consolidate(
     out_dir = Path(out_dir)
     if not out_dir.is_dir():
         raise ValueError(f"{out_dir} is not a dataset folder (no such directory)")
+    if not (out_dir / "records").is_dir() and not (out_dir / "sweep.json").is_file():
+        # e.g. the parent of the dataset folders: an empty CSV could replace a real one
+        raise ValueError(f"{out_dir} is not a dataset folder (no records/ and no sweep.json)")
     csv_path = Path(csv_path) if csv_path is not None else out_dir / "dataset.csv"
     good, bad = scan_records(out_dir)
     for name, why in bad.items():
         log.warning("skipping invalid record %s: %s", name, why)
     rows = [good[k] for k in sorted(good)]
+    _warn_mixed(rows, out_dir)
     if not include_failed:
         rows = [r for r in rows if r.get("status") == "ok"]
     _add_faxen(rows)

@@ -203,6 +203,23 @@ def run_case(
             versions=_json_str(res.versions or {}),
             status="ok",
         )
+        # a stored FEM number comes with a finite residual and balance: a NaN is a failure,
+        # not an ok record with empty columns
+        bad = [
+            k
+            for k in (
+                "fem_drag",
+                "fem_fy",
+                "residual",
+                "balance_error",
+                "balance_error_variational",
+            )
+            if not (isinstance(rec.get(k), int | float) and math.isfinite(rec[k]))
+        ]
+        if bad:
+            raise FloatingPointError(
+                "non-finite " + ", ".join(f"{k}={rec.get(k)!r}" for k in bad) + " from the solve"
+            )
     except Exception as err:
         if raise_errors:
             raise

@@ -71,7 +71,9 @@ _COLUMNS = (
         "float",
         "m",
         "signed offset x(small) − x(nearest large centre); the nearest "
-        "centre may be a periodic image outside the cell",
+        "centre may be a periodic image outside the cell; among centres equally near (within "
+        "1e-12 L; common on the grid) the first of the cell's lattice list "
+        "(UnitCell.nearest_large)",
     ),
     Column("dy", "float", "m", "signed offset y(small) − y(nearest large centre)"),
     Column("dz", "float", "m", "signed offset z(small) − z(nearest large centre)"),
@@ -148,7 +150,8 @@ _COLUMNS = (
         "clearance",
         "float",
         "m",
-        "smallest allowed gap between the small sphere and a large sphere or neck",
+        "smallest allowed gap between the small sphere and a large sphere or neck (half of it "
+        "to a cell face, the gap to the mirror image)",
     ),
     Column("L", "float", "m", "cell side"),
     Column("dp", "float", "Pa", "pressure drop ΔP across the cell"),
@@ -159,7 +162,13 @@ _COLUMNS = (
     Column("error", "str", "", "error message of a failed case (empty when ok)"),
     Column("started", "str", "", "start of the case (UTC, ISO 8601)"),
     Column("finished", "str", "", "end of the case (UTC, ISO 8601)"),
-    Column("worker", "str", "", "host:pid of the process that solved the case"),
+    Column(
+        "worker",
+        "str",
+        "",
+        "host:pid of the process that solved the case (of the sweep itself for the records it "
+        "writes for a dead worker or a task error)",
+    ),
 )
 
 #: Column name -> :class:`Column`, in CSV order.

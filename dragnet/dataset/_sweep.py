@@ -377,6 +377,13 @@ class _MPIPools:
             ex.shutdown(wait=True)
 
 
+def _mtime(p: Path) -> float:
+    try:
+        return p.stat().st_mtime
+    except OSError:
+        return time.time()
+
+
 class Sweep:
     """A resumable sweep writing one record per case into ``out_dir/records``.
 
@@ -439,6 +446,10 @@ class Sweep:
             raise ValueError(f"clearance={clearance!r} must be a finite number >= 0")
         if mode not in ("cell", "periodic"):
             raise ValueError(f"mode={mode!r} is not one of ('cell', 'periodic')")
+        # a worker checks that its parent is the sweep (it exits when the sweep dies): under
+        # "forkserver" its parent is the server, and every case would be a dead worker
+        if mp_context not in ("spawn", "fork"):
+            raise ValueError(f"mp_context={mp_context!r} is not one of ('spawn', 'fork')")
         self.out_dir = Path(out_dir)
         self.cases = unique_cases(cases)
         self.resolution = resolution
@@ -525,7 +536,11 @@ class Sweep:
         atomic_write_bytes(path, (json.dumps(man, indent=1, sort_keys=True) + "\n").encode())
 
     def _clean_temp_files(self) -> None:
-        for p in self.records_dir.glob(".*.tmp"):
+        # atomic writes of interrupted runs: records, the manifest and the consolidated CSV
+        # (the folder's own ones only when old: a --consolidate-only may be writing its CSV)
+        now = time.time()
+        old = [p for p in self.out_dir.glob(".*.tmp") if now - _mtime(p) > 600]
+        for p in [*self.records_dir.glob(".*.tmp"), *old]:
             with contextlib.suppress(OSError):
                 p.unlink()
                 log.info("removed the temporary file %s of an interrupted write", p.name)
