@@ -196,7 +196,9 @@ def _packing_factors(name: str, value) -> tuple:
 #: and ``h_large`` halved on FCC: without it (the setting of 2026-12-17, ``convergence-
 #: production/``: median 0.87 %, SC and BCC <= 1.33 %, FCC 3.0-4.9 %) the FCC drags still rose
 #: 0.5-1 % per 1.2x refinement, set by the mesh on the large spheres around the throats
-#: (``mesh_sensitivity_fcc_*.txt``); with it, FCC 0.30-0.75 % (``convergence-production-fcc/``).
+#: (``mesh_sensitivity_fcc_*.txt``); with it, FCC 0.06-0.56 % (all 11 cases: median 0.32 %,
+#: worst 1.04 %; ``benchmarks/results/convergence-production-current.md``, estimated with the
+#: effective refinement ratios, four levels where three gave no usable order).
 #: SC and BCC are meshed as before (:meth:`MeshParams.for_packing`), so their records stand.
 _PRODUCTION_V1 = MeshParams(
     h_bulk=0.15, h_large=0.08, gap_n=0.7, h_min=0.01, small_n=8.0, growth=0.25
