@@ -77,6 +77,21 @@ def test_forces_linear_in_pressure_drop(coarse_results, packing):
     assert res.flux == pytest.approx(3 * ref.flux, rel=1e-9)
 
 
+def test_outlet_pressure_moves_neither_whole_spheres_nor_the_balance(coarse_results):
+    # FCC: spheres cut by the inlet and outlet planes (open pieces) and by the lateral faces
+    cm, ref = coarse_results["FCC"]
+    res = solve_mesh(cm, StokesParams(solver="direct", p_out=1e5))
+    small, small0 = res.force("small").F, ref.force("small").F
+    np.testing.assert_allclose(small, small0, rtol=1e-7, atol=1e-7 * abs(small0[1]))
+    assert res.flux == pytest.approx(ref.flux, rel=1e-7)
+    # datum-free balances (p_out (A_in − A_out) on the meshed sections is not an error; the
+    # sections of this mesh agree, the Table 5.1 data has cases where they differ by 4e-5 L²)
+    assert res.balance_error_variational == pytest.approx(
+        ref.balance_error_variational, abs=1e-8
+    )
+    assert res.balance_error == pytest.approx(ref.balance_error, abs=1e-8)
+
+
 @pytest.mark.parametrize("packing", ["SC", "BCC", "FCC"])
 def test_uniform_pressure_gives_zero_force(coarse_results, packing):
     cm, ref = coarse_results[packing]

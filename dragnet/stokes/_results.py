@@ -28,8 +28,11 @@ class StokesParams:
     dp : float
         Pressure drop across the cell [Pa] (mean gradient ``dp / L`` in periodic mode).
     p_out : float
-        Outlet pressure [Pa] (cell mode; the inlet is at ``p_out + dp``). Forces do not
-        depend on it.
+        Outlet pressure [Pa] (cell mode; the inlet is at ``p_out + dp``). The forces on whole
+        spheres (the small one included) do not depend on it; a piece cut by the inlet or
+        outlet plane feels p_out on its open section too. The balance errors are datum-free
+        (the force p_out (A_in − A_out) of a uniform pressure on the meshed sections is
+        removed).
     solver : {"auto", "iterative", "direct"}
         ``iterative``: right-preconditioned GMRES with a block upper-triangular preconditioner
         (algebraic multigrid on the viscous block, the pressure mass matrix for the Schur
@@ -37,10 +40,13 @@ class StokesParams:
         symmetric-indefinite LDL^T (half the work of LU on this symmetric saddle-point system);
         ``auto``: direct up to ``direct_max_dofs`` unknowns. Measured on one core
         (``benchmarks/bench_iterative.py``, 114k-265k unknowns): the iterative solver takes
-        about twice MUMPS's CPU time (135-210 iterations) and half its memory.
+        2-3.3 times MUMPS's CPU time (142-217 iterations at ``production``) and half its
+        memory. Periodic mode always runs the iterative solver (a direct solve of its nest
+        system with a null space is not supported; ``direct`` there logs a warning).
     rtol : float
-        Relative residual tolerance of the iterative solver (the default gives the small
-        sphere's drag to ~1e-9 relative of the direct solver's).
+        Relative residual tolerance of the iterative solver, in (0, 1) (the default gives the
+        small sphere's drag within ~4e-9 relative of the direct solver's). Any solution whose
+        true relative residual exceeds max(1e-6, 100 rtol) is refused.
     max_it : int
         Iteration cap of the iterative solver.
     direct_max_dofs : int

@@ -202,6 +202,7 @@ def solve_mesh(
     # cut-sphere correction (cell mode) or mean-gradient force (periodic mode), per sphere
     corr = {nm: 0.0 for nm in names}
     bal_faces = 0.0
+    datum = 0.0  # force of a uniform p_out on all spheres: p_out (A_in − A_out), ~0
     if periodic:
         vols = dict(cell.large_volumes)
         if cell.small is not None:
@@ -221,6 +222,7 @@ def solve_mesh(
         # the sum is ΔP·L² up to the difference of the two faces' meshed sections (inlet and
         # outlet approximate the cut circles separately): ``bal_faces`` below.
         fluid_areas = {f: surf(1.0, tags.faces[f]) for f in ("inlet", "outlet")}
+        datum = params.p_out * (fluid_areas["inlet"] - fluid_areas["outlet"])
         bal_faces = fluid_areas["inlet"] / L**2 - 1.0
         for face in ("inlet", "outlet"):
             cut = cell.cut_areas(face)
@@ -249,8 +251,10 @@ def solve_mesh(
     total = dp * L**2
     # relative to ΔP·L²: undefined without a pressure drop (NaN, as the normalised drags)
     nan = float("nan")
-    bal_s = abs(sum(f.F_surface[1] for f in forces) - total) / abs(total) if total else nan
-    bal_v = abs(sum(f.F[1] for f in forces) - total) / abs(total) if total else nan
+    # datum-free: a uniform pressure adds p_out (A_in − A_out) to the sum, which the meshed
+    # sections make nonzero; it is not an error of the solve
+    bal_s = abs(sum(f.F_surface[1] for f in forces) - datum - total) / abs(total) if total else nan
+    bal_v = abs(sum(f.F[1] for f in forces) - datum - total) / abs(total) if total else nan
     U = flux / L**2
     t_forces = time.perf_counter() - t1
     total_t = time.perf_counter() - t0 + t_mesh
