@@ -86,9 +86,7 @@ def test_outlet_pressure_moves_neither_whole_spheres_nor_the_balance(coarse_resu
     assert res.flux == pytest.approx(ref.flux, rel=1e-7)
     # datum-free balances (p_out (A_in − A_out) on the meshed sections is not an error; the
     # sections of this mesh agree, the Table 5.1 data has cases where they differ by 4e-5 L²)
-    assert res.balance_error_variational == pytest.approx(
-        ref.balance_error_variational, abs=1e-8
-    )
+    assert res.balance_error_variational == pytest.approx(ref.balance_error_variational, abs=1e-8)
     assert res.balance_error == pytest.approx(ref.balance_error, abs=1e-8)
 
 
