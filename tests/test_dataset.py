@@ -237,6 +237,17 @@ def test_a_manifest_written_before_new_mesh_fields_still_matches(tmp_path, caplo
             out, [], resolution="production-v1", clearance=CLEARANCE, progress=False
         )._check_manifest()
     assert "mesh settings of resolution 'production-v1' changed" in caplog.text
+    # the manifest now names the current settings and keeps the former ones: said once
+    man2 = json.loads((out / "sweep.json").read_text())
+    assert man2["mesh_params"] == json.loads(json.dumps(mp))
+    stored = man2["mesh_params_history"][0]["mesh_params"]
+    assert stored == json.loads(json.dumps(dict(old_mp, gap_n=0.5)))
+    caplog.clear()
+    with caplog.at_level(logging.WARNING, logger="dragnet.dataset"):
+        Sweep(
+            out, [], resolution="production-v1", clearance=CLEARANCE, progress=False
+        )._check_manifest()
+    assert "changed" not in caplog.text
 
 
 def _fake_ok_record(cid, name, mp):

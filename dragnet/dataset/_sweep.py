@@ -514,14 +514,28 @@ class Sweep:
                 )
             mp = mesh_params_dict(self.resolution)
             theirs_mp = _with_defaults(old.get("mesh_params"))
-            if warn and theirs_mp is not None and theirs_mp != mp:
-                log.warning(
-                    "the mesh settings of resolution %r changed since the dataset was "
-                    "started: %s -> %s",
-                    mine["resolution"],
-                    theirs_mp,
-                    mp,
-                )
+            if theirs_mp is not None and theirs_mp != mp:
+                if warn:
+                    log.warning(
+                        "the mesh settings of resolution %r changed since the dataset was "
+                        "started: %s -> %s (records meshed otherwise are recomputed)",
+                        mine["resolution"],
+                        theirs_mp,
+                        mp,
+                    )
+                if write:
+                    # the manifest says what the folder is being filled with now; the former
+                    # settings stay in its history (each record stores its own anyway)
+                    hist = list(old.get("mesh_params_history") or [])
+                    hist.append(
+                        dict(
+                            mesh_params=old.get("mesh_params"),
+                            until=datetime.now(UTC).isoformat(timespec="seconds"),
+                        )
+                    )
+                    new = dict(old, mesh_params=mp, mesh_params_history=hist)
+                    text = json.dumps(new, indent=1, sort_keys=True) + "\n"
+                    atomic_write_bytes(path, text.encode())
             return
         if not write:
             return
