@@ -363,6 +363,29 @@ def test_a_resolution_refined_for_one_packing_keeps_the_other_packings_records(t
     assert _name_of(fast, "SC", prefer="production") == "fast"
 
 
+def test_a_record_of_another_pressure_drop_or_viscosity_is_not_trusted(tmp_path):
+    import dataclasses
+
+    from dragnet.unitcells import MeshParams
+
+    mp = MeshParams(scale=1.7)
+    cases = [_case("FCC", 1e-3, 0.005, 0.005, 0.001 * k) for k in (1, 2, 3)]
+    out = tmp_path / "s"
+    stored = (dict(dp=1.0, mu=1e-3), dict(dp=2.0, mu=1e-3), dict(dp=None, mu=None))
+    for c, kw in zip(cases, stored, strict=True):
+        rec = _fake_ok_record(c.case_id, "custom", dataclasses.asdict(mp))
+        rec.update(packing="FCC", clearance=CLEARANCE, mode="cell", **kw)
+        write_record(out / "records", rec)
+    # (no manifest: removed, say; each record's own dp and mu decide; None: not stored)
+    st = Sweep(out, cases, resolution=mp, clearance=CLEARANCE, progress=False).status()
+    assert (st.counts["ok"], st.counts["other_settings"]) == (2, 1)
+    kw = dict(resolution=mp, clearance=CLEARANCE, progress=False, stokes_kw={"dp": 2.0})
+    st = Sweep(out, cases, **kw).status()
+    assert (st.counts["ok"], st.counts["other_settings"]) == (2, 1)
+    kw["stokes_kw"] = {"mu": 2e-3}
+    assert Sweep(out, cases, **kw).status().counts["other_settings"] == 2
+
+
 def test_status_counts_every_record_state_without_solving(tmp_path):
     import dataclasses
 

@@ -583,6 +583,18 @@ class Sweep:
                     record_settings(rec),
                 )
             return "other_settings", rec
+        stored = {k: rec.get(k) for k in ("dp", "mu")}
+        want = self._physics()
+        if any(v is not None and v != want[k] for k, v in stored.items()):
+            # the manifest says the same, but it may have been removed or rewritten
+            if not quiet:
+                log.warning(
+                    "record %s was solved with %s, this sweep uses %s; recomputing",
+                    case.case_id,
+                    stored,
+                    want,
+                )
+            return "other_settings", rec
         if rec.get("status") == "ok" and not self._meshed_alike(rec, case.packing):
             # the resolution's name now means other settings for this packing
             if not quiet:
@@ -640,6 +652,13 @@ class Sweep:
         kept = counts["ok"] + counts["other_case"] + (0 if self.retry_failed else counts["failed"])
         to_run = len(self.cases) - kept
         return SweepStatus(str(self.out_dir), len(self.cases), to_run, counts)
+
+    def _physics(self) -> dict:
+        """ΔP [Pa] and μ [Pa·s] of this sweep's solves (stored in every record)."""
+        from dragnet.stokes import StokesParams  # light: no dolfinx at import
+
+        p = StokesParams(mode=self.mode, **self.stokes_kw)
+        return {"dp": p.dp, "mu": p.mu}
 
     def _meshed_alike(self, rec: dict, packing: str) -> bool:
         """Whether a record's stored mesh settings mesh ``packing`` as this sweep's do."""
