@@ -202,7 +202,8 @@ class StokesResult:
     porosity : float
         Porosity of the meshed geometry incl. the small sphere.
     n_dofs : int
-        Unknowns (velocity + pressure).
+        Degrees of freedom of the P2/P1 spaces (velocity + pressure); in periodic mode they
+        include the slave dofs that the periodic constraint eliminates.
     mesh : MeshStats
         Mesh statistics.
     mesh_params : dict
