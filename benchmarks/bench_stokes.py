@@ -4,6 +4,10 @@ Each case runs in its own process (one OpenMP/BLAS thread) so that its peak resi
 is its own. Prints a table; ``--json`` prints the records.
 
     OMP_NUM_THREADS=1 .venv/bin/python benchmarks/bench_stokes.py [--resolution production]
+        [--symmetry]
+
+``--symmetry`` solves each cell on the part its mirror planes x = L/2, z = L/2 leave
+(``StokesParams(symmetry=True)``; cells not symmetric there are solved whole).
 """
 
 from __future__ import annotations
@@ -29,30 +33,35 @@ _CHILD = r"""
 import json, resource, sys, time
 from dragnet.stokes import StokesParams, solve
 from dragnet.unitcells import UnitCell
-packing, d, pos, resolution, solver = json.loads(sys.argv[1])
+packing, d, pos, resolution, solver, symmetry = json.loads(sys.argv[1])
 t0 = time.perf_counter()
 res = solve(UnitCell.from_params(packing, d=d, center=tuple(pos)), resolution,
-            StokesParams(solver=solver))
+            StokesParams(solver=solver, symmetry=symmetry))
 wall = time.perf_counter() - t0
 print(json.dumps(dict(packing=packing, d=d, pos=pos, n_cells=res.mesh.n_cells,
     n_dofs=res.n_dofs, solver=res.solver.ksp, iterations=res.solver.iterations,
     mesh_s=res.timings.mesh, assemble_s=res.timings.assemble, solve_s=res.timings.solve,
     forces_s=res.timings.forces, total_s=wall, drag=res.small_drag_normalized,
-    balance_error=res.balance_error,
+    balance_error=res.balance_error, mirror=list(res.mirror),
     peak_mb=resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024)))
 """
+
+
+def _planes(mirror) -> str:
+    return "".join(a for a, on in zip("xz", mirror, strict=True) if on) or "-"
 
 
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
     ap.add_argument("--resolution", default="production")
     ap.add_argument("--solver", default="auto", choices=("auto", "direct", "iterative"))
+    ap.add_argument("--symmetry", action="store_true", help="use the cells' mirror planes")
     ap.add_argument("--json", action="store_true")
     args = ap.parse_args(argv)
     env = dict(os.environ, OMP_NUM_THREADS="1", OPENBLAS_NUM_THREADS="1")
     rows = []
     for packing, d, pos in CASES:
-        arg = json.dumps([packing, d, pos, args.resolution, args.solver])
+        arg = json.dumps([packing, d, pos, args.resolution, args.solver, args.symmetry])
         # warm the form cache first so that JIT compilation is not counted
         out = subprocess.run(
             [sys.executable, "-c", _CHILD, arg], capture_output=True, text=True, env=env
@@ -66,7 +75,8 @@ def main(argv=None):
             f"{packing:4s} d={d:.1e} {r['n_cells']:7d} cells {r['n_dofs']:8d} dofs "
             f"{r['iterations']:4d} it  mesh {r['mesh_s']:5.1f}  asm {r['assemble_s']:4.1f}  "
             f"solve {r['solve_s']:5.1f}  forces {r['forces_s']:4.1f}  total {r['total_s']:5.1f} s"
-            f"  peak {r['peak_mb']:6.0f} MB  balance {r['balance_error']:.2e}  {r['solver']}",
+            f"  peak {r['peak_mb']:6.0f} MB  balance {r['balance_error']:.2e}  {r['solver']}"
+            f"  drag {r['drag']:.6e}  mirror {_planes(r['mirror'])}",
             flush=True,
         )
     if rows:

@@ -57,6 +57,75 @@ def test_hasimoto_sangani_acrivos_cell_mode():
     assert res.permeability == pytest.approx(2 * a**2 / (9 * c * K), rel=1e-12)
 
 
+def test_hasimoto_sangani_acrivos_on_a_quarter_of_the_cell():
+    # the skeleton is symmetric in x = L/2 and z = L/2: a quarter of the cell, the same drag
+    c = 0.1
+    a = (c * 3 / (32 * math.pi)) ** (1 / 3) * L
+    cell = UnitCell.from_params("SC", skeleton_radius=a)
+    assert cell.mirror_planes() == (True, True)
+    res = solve(cell, MeshParams(scale=0.8), StokesParams(solver="direct", symmetry=True))
+    assert res.mirror == (True, True)
+    K = (res.params.dp * L**2 / 8) / (6 * math.pi * res.params.mu * a * res.superficial_velocity)
+    assert K == pytest.approx(hasimoto_K(c), rel=0.01)
+    # all 8 spheres come back (2 meshed, 6 by reflection), each with an eighth of ΔP·L²
+    assert sorted(f.name for f in res.forces) == sorted(s.name for s in cell.large)
+    for f in res.forces:
+        assert f.F[1] == pytest.approx(res.total_force / 8, rel=2e-3)
+    assert res.balance_error_variational < 1e-12
+
+
+@pytest.mark.parametrize("packing", list(CASES))
+def test_mirror_planes_halve_the_cell_and_give_its_forces(coarse_results, packing):
+    cm, full = coarse_results[packing]
+    cell = cm.cell
+    res = solve(cell, COARSE, StokesParams(solver="direct", symmetry=True))
+    mirror = cell.mirror_planes()
+    assert res.mirror == mirror and any(mirror)
+    assert res.n_dofs < 0.6 * full.n_dofs  # half (or a quarter) of the unknowns
+    # the whole cell's spheres, in the same order; the balance as exact as on the whole cell
+    assert [f.name for f in res.forces] == [f.name for f in full.forces]
+    assert res.balance_error_variational < 1e-6  # what the meshed sections leave, as whole
+    assert res.balance_error_variational == pytest.approx(res.balance_error_faces, abs=1e-12)
+    # the same problem on another mesh: equal to the mesh error of this coarse setting
+    assert res.small_drag == pytest.approx(full.small_drag, rel=0.03)
+    assert res.permeability == pytest.approx(full.permeability, rel=0.04)
+    assert res.porosity == pytest.approx(full.porosity, rel=2e-3)
+    for fa, fb in zip(full.forces, res.forces, strict=True):  # pieces: within 0.2 % of ΔP·L²
+        assert fb.F[1] == pytest.approx(fa.F[1], rel=0.03, abs=2e-3 * full.total_force)
+    # a sphere beyond a plane is its partner's mirror image
+    M = np.array([-1.0, 1.0, 1.0])
+    for s in cell.large:
+        part = cell.mirror_partner(s.name, 0)
+        if mirror[0] and part != s.name:
+            np.testing.assert_allclose(res.force(part).F, M * np.array(res.force(s.name).F))
+    # the inlet faces' y-forces: ΔP × the whole fluid area of the inlet
+    assert res.face_forces["inlet"][1] == pytest.approx(full.face_forces["inlet"][1], rel=2e-3)
+
+
+def test_mirror_planes_need_a_symmetric_cell():
+    from dragnet.unitcells import mesh_cell as mc
+
+    cell = UnitCell.from_params("SC", d=1e-3, center=(0.005, 0.005, 0.004))
+    assert cell.mirror_planes() == (True, False)
+    with pytest.raises(ValueError, match="not symmetric in the plane z = L/2"):
+        mc(cell, COARSE, mirror=(True, True))
+    with pytest.raises(ValueError, match="mirror planes and periodic faces exclude"):
+        mc(cell, COARSE, mirror=(True, False), periodic=True)
+    with pytest.raises(ValueError, match="symmetry=True needs mode='cell'"):
+        StokesParams(mode="periodic", symmetry=True)
+    off = UnitCell.from_params("FCC", d=4e-4, center=(0.0025, 0.0025, 0.0025))
+    assert off.mirror_planes() == (False, False)
+    # the sections inside half and quarter boxes add up to the whole face's
+    for pk in ("SC", "BCC", "FCC"):
+        sk = UnitCell.from_params(pk)
+        for face in ("inlet", "outlet"):
+            whole = sum(sk.cut_areas(face).values())
+            half = sum(sk.cut_areas(face, extent=(L / 2, L, L)).values())
+            quarter = sum(sk.cut_areas(face, extent=(L / 2, L, L / 2)).values())
+            assert 2 * half == pytest.approx(whole, rel=1e-12)
+            assert 4 * quarter == pytest.approx(whole, rel=1e-12)
+
+
 @pytest.mark.parametrize("packing", list(CASES))
 def test_variational_forces_balance_to_solver_tolerance(coarse_results, packing):
     _, res = coarse_results[packing]

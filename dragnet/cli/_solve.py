@@ -47,6 +47,12 @@ def register(subparsers) -> argparse.ArgumentParser:
     )
     g.add_argument("--dp", type=float, default=1.0, help="pressure drop across the cell [Pa]")
     g.add_argument("--mu", type=float, default=1e-3, help="dynamic viscosity [Pa s]")
+    g.add_argument(
+        "--symmetry",
+        action="store_true",
+        help="cell mode: solve half (a quarter) of a cell symmetric in x = L/2 (z = L/2), "
+        "e.g. a small sphere centred on those planes, and rebuild the whole cell's forces",
+    )
     g.add_argument("--json", action="store_true", help="print one JSON object on stdout only")
     return p
 
@@ -56,6 +62,7 @@ def result_record(res, cell) -> dict:
     rec = cell_record(cell)
     rec.update(
         mode=res.params.mode,
+        mirror=list(res.mirror),
         forces=[
             {
                 "name": f.name,
@@ -89,7 +96,9 @@ def run(args: argparse.Namespace) -> int:
     from dragnet.stokes import StokesParams
 
     cell = cell_from_args(args)
-    params = StokesParams(mode=args.mode, solver=args.solver, dp=args.dp, mu=args.mu)
+    params = StokesParams(
+        mode=args.mode, solver=args.solver, dp=args.dp, mu=args.mu, symmetry=args.symmetry
+    )
     with stdout_to_stderr(args.json):
         from dragnet.stokes import solve
 

@@ -59,6 +59,14 @@ class StokesParams:
         the memory of a direct solve: on the 265k-unknown SC case the peak falls from 2.4 to
         1.4 GB for ~3 % more solve time, with the same solution to round-off
         (``benchmarks/bench_stokes.py``). 0: always; a huge number: never.
+    symmetry : bool
+        ``cell`` mode: solve only the part x <= L/2 (z <= L/2) of a cell that is symmetric
+        in that plane (:meth:`dragnet.unitcells.UnitCell.mirror_planes`: the small sphere
+        centred on it; a skeleton always is), with a symmetry condition there, and rebuild
+        the whole cell's forces, flux and porosity by reflection. The same problem on half
+        (a quarter of) the unknowns; the meshes differ from the whole cell's, so forces agree
+        with it to the mesh error, not to round-off. Used by :func:`solve`; ignored by
+        :func:`solve_mesh`, which takes the mesh as built. Not with ``periodic``.
     """
 
     mode: str = "cell"
@@ -70,6 +78,7 @@ class StokesParams:
     max_it: int = 2000
     direct_max_dofs: int = 600_000
     out_of_core_dofs: int = 150_000
+    symmetry: bool = False
 
     def __post_init__(self):
         if self.mode not in MODES:
@@ -96,6 +105,10 @@ class StokesParams:
         for name in ("dp", "p_out"):
             if not math.isfinite(real(name)):
                 raise ValueError(f"{name}={getattr(self, name)!r} must be finite (Pa)")
+        if not isinstance(self.symmetry, bool):
+            raise ValueError(f"symmetry={self.symmetry!r} must be True or False")
+        if self.symmetry and self.mode == "periodic":
+            raise ValueError("symmetry=True needs mode='cell' (periodic mode solves the cell)")
         for name, low in (("max_it", 1), ("direct_max_dofs", 0), ("out_of_core_dofs", 0)):
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, numbers.Integral) or v < low:
@@ -203,7 +216,9 @@ class StokesResult:
         Porosity of the meshed geometry incl. the small sphere.
     n_dofs : int
         Degrees of freedom of the P2/P1 spaces (velocity + pressure); in periodic mode they
-        include the slave dofs that the periodic constraint eliminates.
+        include the slave dofs that the periodic constraint eliminates. With mirror planes,
+        those of the meshed part (as ``mesh``, ``solver`` and ``fields``); forces, face
+        forces, flux, porosity and balances are the whole cell's.
     mesh : MeshStats
         Mesh statistics.
     mesh_params : dict
@@ -218,6 +233,9 @@ class StokesResult:
         MPI ranks.
     L : float
         Cell side [m].
+    mirror : tuple of bool
+        Whether the solve used the mirror planes x = L/2 and z = L/2
+        (``StokesParams.symmetry``).
     fields : tuple or None
         ``(u, p)`` dolfinx Functions when solved with ``keep_fields=True``.
     """
@@ -242,6 +260,7 @@ class StokesResult:
     L: float = 0.01
     balance_error_faces: float = 0.0
     fields: tuple | None = field(default=None, repr=False, compare=False)
+    mirror: tuple = (False, False)
 
     def force(self, name: str) -> SphereForce:
         """The force on sphere ``name``."""

@@ -74,7 +74,8 @@ def solve(
     if isinstance(resolution, str) and resolution not in RESOLUTIONS:
         raise ValueError(f"resolution={resolution!r} is not one of {sorted(RESOLUTIONS)}")
     t0 = time.perf_counter()
-    cm = mesh_cell(cell, resolution, comm=comm, periodic=params.mode == "periodic")
+    mirror = cell.mirror_planes() if params.symmetry else (False, False)
+    cm = mesh_cell(cell, resolution, comm=comm, periodic=params.mode == "periodic", mirror=mirror)
     t_mesh = time.perf_counter() - t0
     return solve_mesh(cm, params, t_mesh=t_mesh)
 
@@ -101,6 +102,12 @@ def solve_mesh(
     msh, ft, tags, cell = cm.mesh, cm.facet_tags, cm.tags, cm.cell
     comm = msh.comm
     L, dp, mu_v = cell.L, params.dp, params.mu
+    mirror = tuple(getattr(cm, "mirror", (False, False)))
+    if periodic and any(mirror):
+        raise ValueError("periodic mode needs the whole cell (a mesh built without mirror planes)")
+    # the meshed box [0, ex] × [0, L] × [0, ez]: a cell reduced by its mirror planes
+    ext = (L / 2 if mirror[0] else L, L, L / 2 if mirror[1] else L)
+    face_area = ext[0] * ext[2]
     fdim = msh.topology.dim - 1
     msh.topology.create_connectivity(fdim, msh.topology.dim)
     V, Q = vector_space(msh, 2), scalar_space(msh, 1)
@@ -223,28 +230,65 @@ def solve_mesh(
         # outlet approximate the cut circles separately): ``bal_faces`` below.
         fluid_areas = {f: surf(1.0, tags.faces[f]) for f in ("inlet", "outlet")}
         datum = params.p_out * (fluid_areas["inlet"] - fluid_areas["outlet"])
-        bal_faces = fluid_areas["inlet"] / L**2 - 1.0
+        bal_faces = fluid_areas["inlet"] / face_area - 1.0
         for face in ("inlet", "outlet"):
-            cut = cell.cut_areas(face)
+            cut = cell.cut_areas(face, extent=ext)
             if not cut:
                 continue
             fluid_area = fluid_areas[face]
-            scale = (L**2 - fluid_area) / sum(cut.values())  # the mesh's own cut area
-            bal_faces += 0.5 * (L**2 - fluid_area) / L**2
+            scale = (face_area - fluid_area) / sum(cut.values())  # the mesh's own cut area
+            bal_faces += 0.5 * (face_area - fluid_area) / face_area
             for nm, area in cut.items():
                 corr[nm] += 0.5 * dp * area * scale
     fractions = {s.name: s.fraction for s in cell.large}
     fractions["small"] = 1.0
+    Fv_all = {nm: F_var[nm] + np.array([0.0, corr[nm], 0.0]) for nm in names}
+    Fs_all = {nm: F_surf[nm] + np.array([0.0, corr[nm], 0.0]) for nm in names}
+    corr_all = dict(corr)
+    if any(mirror):
+        # back to the whole cell: a sphere's part beyond a mirror plane is the mirror image of
+        # its partner's part inside (F_S = F_in[S] + M F_in[partner(S)], M the reflection)
+        order = [s.name for s in cell.large] + (["small"] if cell.small is not None else [])
+        for axis, on in ((0, mirror[0]), (2, mirror[1])):
+            if not on:
+                continue
+            M = np.ones(3)
+            M[axis] = -1.0
+            zero = np.zeros(3)
+            new = {}
+            for d in (Fv_all, Fs_all):
+                out = {}
+                for nm in order:
+                    part = cell.mirror_partner(nm, axis)
+                    if nm in d or part in d:
+                        out[nm] = d.get(nm, zero) + M * d.get(part, zero)
+                new[id(d)] = out
+            corr_all = {
+                nm: corr_all.get(nm, 0.0) + corr_all.get(cell.mirror_partner(nm, axis), 0.0)
+                for nm in new[id(Fv_all)]
+            }
+            Fv_all, Fs_all = new[id(Fv_all)], new[id(Fs_all)]
+            # faces: the one at 0 stays, its mirror is the face at L; the others double
+            lo, hi = {0: ("x0", "x1"), 2: ("z0", "z1")}[axis]
+            ff = {}
+            for fc, F in face_forces.items():
+                F = np.asarray(F)
+                if fc == lo:
+                    ff[lo], ff[hi] = F, M * F
+                elif fc != hi:  # the face ``hi`` of the box is the mirror plane: internal
+                    ff[fc] = F + M * F
+            face_forces = {fc: [float(v) for v in ff[fc]] for fc in face_forces}
+            flux, fluid_vol, datum = 2.0 * flux, 2.0 * fluid_vol, 2.0 * datum
+        names = list(Fv_all)
     forces = []
     for nm in names:
-        Fv = F_var[nm] + np.array([0.0, corr[nm], 0.0])
-        Fs = F_surf[nm] + np.array([0.0, corr[nm], 0.0])
+        Fv, Fs = Fv_all[nm], Fs_all[nm]
         forces.append(
             SphereForce(
                 nm,
                 tuple(map(float, Fv)),
                 tuple(map(float, Fs)),
-                float(corr[nm]),
+                float(corr_all[nm]),
                 fractions.get(nm, 1.0),
             )
         )
@@ -272,6 +316,7 @@ def solve_mesh(
         balance_error_variational=float(bal_v),
         balance_error_faces=float(abs(bal_faces)),
         porosity=float(fluid_vol / L**3),
+        mirror=mirror,
         n_dofs=int(n_dofs),
         mesh=cm.stats,
         mesh_params=asdict(cm.params),

@@ -559,26 +559,39 @@ class UnitCell:
             a["small"] = self.small_area
         return a
 
-    def cut_areas(self, face: str) -> dict[str, float]:
+    def cut_areas(self, face: str, extent=None) -> dict[str, float]:
         """Area of each meshed large sphere's section by an inlet/outlet plane [m²].
 
         Used for the cut-sphere force correction (SPEC §2); sections of contact necks (normal
-        to the face, or lying in it) are included.
+        to the face, or lying in it) are included. ``extent`` (the box ``[0, e]`` of a cell
+        reduced by its mirror planes, :meth:`mirror_planes`) keeps the parts inside that box:
+        a section centred on a box face counts half, one beyond it not at all.
         """
         axis, frac = FACES[face]
         plane = frac * self.L
+        ext = np.full(3, self.L) if extent is None else np.asarray(extent, dtype=float)
+        tol = _TOL * self.L
+
+        def share(c) -> float:
+            f = 1.0
+            for a in range(3):
+                if a == axis:
+                    continue
+                if abs(c[a]) < tol or abs(c[a] - ext[a]) < tol:
+                    f *= 0.5  # centred on a box face: half of it inside
+                elif not (0 < c[a] < ext[a]):
+                    return 0.0
+            return f
+
         out = {}
         for s in self.large:
-            if abs(s.center[axis] - plane) < _TOL * self.L:
-                k = sum(
-                    1
-                    for a in range(3)
-                    if a != axis and (abs(s.center[a]) < _TOL or abs(s.center[a] - self.L) < _TOL)
-                )
-                out[s.name] = math.pi * s.radius**2 * 0.5**k
+            if abs(s.center[axis] - plane) < tol:
+                f = share(s.center)
+                if f:
+                    out[s.name] = math.pi * s.radius**2 * f
         R = self.large[0].radius
         for n in self.necks:
-            if abs(n.point[axis] - plane) >= _TOL * self.L:
+            if abs(n.point[axis] - plane) >= tol:
                 continue
             rn = n.radius
             if abs(abs(n.axis[axis]) - 1) < 1e-12:  # neck normal to the face: a disk
@@ -587,8 +600,60 @@ class UnitCell:
                 extra = 2 * rn * R - rn * math.sqrt(R * R - rn * rn) - R * R * math.asin(rn / R)
             else:
                 raise NotImplementedError("oblique neck through an inlet/outlet plane")
-            out[n.owner] = out.get(n.owner, 0.0) + extra
+            f = share(n.point)
+            if f:
+                out[n.owner] = out.get(n.owner, 0.0) + extra * f
         return out
+
+    def mirror_partner(self, name: str, axis: int) -> str | None:
+        """The sphere that mirrors ``name`` in the plane ``x[axis] = L/2``.
+
+        Itself if centred on the plane; None if there is none (no symmetry there).
+        """
+        if name == "small":
+            c = self.small.center if self.small is not None else None
+            ok = c is not None and abs(c[axis] - self.L / 2) <= _TOL * self.L
+            return "small" if ok else None
+        by = {s.name: s for s in self.large}
+        s = by[name]
+        m = np.array(s.center, dtype=float)
+        m[axis] = self.L - m[axis]
+        for t in self.large:
+            if abs(t.radius - s.radius) <= _TOL * self.L and np.all(
+                np.abs(np.asarray(t.center) - m) <= _TOL * self.L
+            ):
+                return t.name
+        return None
+
+    def mirror_planes(self) -> tuple[bool, bool]:
+        """Whether the cell is symmetric in the planes x = L/2 and z = L/2.
+
+        The skeleton is (its spheres and necks map onto each other); the small sphere must be
+        centred on the plane. A Stokes solve in ``cell`` mode may then use half (or a quarter)
+        of the cell with a symmetry condition on the plane (``StokesParams(symmetry=True)``).
+        The flow direction y has no such plane: its mid-plane reverses the flow.
+        """
+        out = []
+        for axis in (0, 2):
+            ok = self.small is None or self.mirror_partner("small", axis) == "small"
+            ok = ok and all(self.mirror_partner(s.name, axis) is not None for s in self.large)
+            if ok:  # necks map onto necks: same owner mirror, point and axis mirrored
+                for n in self.necks:
+                    mp = np.array(n.point, dtype=float)
+                    mp[axis] = self.L - mp[axis]
+                    ma = np.array(n.axis, dtype=float)
+                    ma[axis] = -ma[axis]
+                    owner = self.mirror_partner(n.owner, axis)
+                    if not any(
+                        k.owner == owner
+                        and np.all(np.abs(np.asarray(k.point) - mp) <= _TOL * self.L)
+                        and np.all(np.abs(np.asarray(k.axis) - ma) <= 1e-9)
+                        for k in self.necks
+                    ):
+                        ok = False
+                        break
+            out.append(bool(ok))
+        return out[0], out[1]
 
     def nearest_large(self) -> tuple[str, np.ndarray]:
         """Name and signed offset (small − large centre) [m] of the nearest large sphere.

@@ -239,12 +239,21 @@ class CellTags:
         Face name (inlet, outlet, x0, x1, z0, z1) -> surface physical tag.
     surfaces : dict
         Physical tag -> gmsh surface entity tags.
+    mirror : tuple of bool
+        Whether the domain is cut at the mirror planes x = L/2 and z = L/2
+        (:meth:`UnitCell.mirror_planes`): then ``x1`` (``z1``) names that plane, a symmetry
+        plane like the lateral faces, and the spheres beyond it are not meshed.
     """
 
     fluid: int
     spheres: dict[str, int]
     faces: dict[str, int]
     surfaces: dict[int, list[int]] = field(repr=False)
+    mirror: tuple = (False, False)
+
+    def extent(self, L: float) -> tuple[float, float, float]:
+        """The meshed box ``[0, ex] × [0, L] × [0, ez]`` of a cell of side L [m]."""
+        return (L / 2 if self.mirror[0] else L, L, L / 2 if self.mirror[1] else L)
 
     @property
     def names(self) -> dict[int, str]:
@@ -319,7 +328,26 @@ def check_meshable(cell: UnitCell) -> None:
         )
 
 
-def build(model, cell: UnitCell, periodic: bool = False) -> CellTags:
+def check_mirror(cell: UnitCell, mirror, periodic: bool = False) -> tuple[bool, bool]:
+    """Validated mirror planes (x, z) for :func:`build`: the cell must be symmetric there."""
+    mirror = tuple(mirror)
+    if len(mirror) != 2 or not all(isinstance(m, bool | np.bool_) for m in mirror):
+        raise ValueError(f"mirror={mirror!r} must be two booleans (the x and z planes)")
+    mirror = tuple(bool(m) for m in mirror)
+    if any(mirror):
+        if periodic:
+            raise ValueError("mirror planes and periodic faces exclude each other")
+        sym = cell.mirror_planes()
+        for k, (want, ok) in enumerate(zip(mirror, sym, strict=True)):
+            if want and not ok:
+                raise ValueError(
+                    f"the cell is not symmetric in the plane {'xz'[k]} = L/2 (small sphere "
+                    "off it): it cannot be reduced there"
+                )
+    return mirror
+
+
+def build(model, cell: UnitCell, periodic: bool = False, mirror=(False, False)) -> CellTags:
     """Add the OCC geometry of the fluid domain of ``cell`` and its physical groups to ``model``.
 
     Every sphere gets its own physical group named after it (``small`` for the small sphere;
@@ -335,6 +363,9 @@ def build(model, cell: UnitCell, periodic: bool = False) -> CellTags:
     periodic : bool
         Make the meshes of opposite faces identical (gmsh ``setPeriodic``), as the periodic
         Stokes mode needs.
+    mirror : (bool, bool)
+        Mesh only the part x <= L/2 (z <= L/2) of a cell symmetric in that plane; the plane
+        becomes the face ``x1`` (``z1``). Not with ``periodic``.
 
     Returns
     -------
@@ -342,8 +373,10 @@ def build(model, cell: UnitCell, periodic: bool = False) -> CellTags:
     """
     L = cell.L
     check_meshable(cell)
+    mirror = check_mirror(cell, mirror, periodic)
+    ext = (L / 2 if mirror[0] else L, L, L / 2 if mirror[1] else L)
     occ = model.occ
-    box = occ.addBox(0, 0, 0, L, L, L)
+    box = occ.addBox(0, 0, 0, *ext)
     tools = []
     for s in cell.large:
         body = [(3, occ.addSphere(*s.center, s.radius))]
@@ -377,7 +410,7 @@ def build(model, cell: UnitCell, periodic: bool = False) -> CellTags:
 
     surf_owner: dict[int, str] = {}
     for _, s in model.getBoundary([(3, v) for v in vols], combined=True, oriented=False):
-        surf_owner[s] = _classify_surface(model, s, cell)
+        surf_owner[s] = _classify_surface(model, s, cell, ext)
     names_faces = list(FACES)
     sphere_names = [s.name for s in cell.large] + (["small"] if cell.small else [])
     faces, spheres, surfaces = {}, {}, {}
@@ -412,19 +445,20 @@ def build(model, cell: UnitCell, periodic: bool = False) -> CellTags:
             affine = np.eye(4)
             affine[:3, 3] = shift
             model.mesh.setPeriodic(2, hi_s, lo_s, affine.ravel().tolist())
-    return CellTags(_FLUID_TAG, spheres, faces, surfaces)
+    return CellTags(_FLUID_TAG, spheres, faces, surfaces, mirror)
 
 
-def _classify_surface(model, s: int, cell: UnitCell) -> str:
-    """Owner of a boundary surface: a face name or a sphere name."""
+def _classify_surface(model, s: int, cell: UnitCell, ext=None) -> str:
+    """Owner of a boundary surface: a face name or a sphere name (``ext``: the box)."""
     L = cell.L
+    ext = (L, L, L) if ext is None else ext
     kind = model.getType(2, s)
     xmin, ymin, zmin, xmax, ymax, zmax = model.getBoundingBox(2, s)
     lo, hi = np.array([xmin, ymin, zmin]), np.array([xmax, ymax, zmax])
     if kind == "Plane":
         for name, (axis, frac) in FACES.items():
             mid = 0.5 * (lo[axis] + hi[axis])  # OCC pads bounding boxes by ~1e-7
-            if hi[axis] - lo[axis] < 1e-4 * L and abs(mid - frac * L) < 1e-4 * L:
+            if hi[axis] - lo[axis] < 1e-4 * L and abs(mid - frac * ext[axis]) < 1e-4 * L:
                 return name
         raise RuntimeError(f"plane surface {s} is not on a cell face (bbox {lo}, {hi})")
     # a point on the surface: its parametric centre (inside the trimmed patch for OCC faces

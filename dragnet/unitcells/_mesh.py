@@ -17,6 +17,7 @@ from ._gmsh import (
     MeshStats,
     build,
     check_meshable,
+    check_mirror,
     generate_mesh,
     gmsh_session,
 )
@@ -46,6 +47,9 @@ class CellMesh:
         The mesh settings used.
     periodic : bool
         Whether opposite faces carry identical meshes.
+    mirror : tuple of bool
+        Whether only the part x <= L/2 (z <= L/2) of a symmetric cell is meshed
+        (:func:`dragnet.unitcells.build`); ``stats`` then describe that part.
     """
 
     cell: UnitCell
@@ -56,6 +60,7 @@ class CellMesh:
     stats: MeshStats
     params: MeshParams
     periodic: bool = False
+    mirror: tuple = (False, False)
 
     def write_xdmf(self, path: str | os.PathLike) -> Path:
         """Write mesh and tags to XDMF (+ .h5) for ParaView; returns the path."""
@@ -112,6 +117,7 @@ def mesh_cell(
     comm=None,
     msh_path: str | os.PathLike | None = None,
     periodic: bool = False,
+    mirror=(False, False),
 ) -> CellMesh:
     """Build and mesh ``cell`` with gmsh on rank 0 and distribute it with dolfinx.
 
@@ -127,6 +133,9 @@ def mesh_cell(
         Also write the gmsh mesh (.msh) there.
     periodic : bool
         Periodic face meshes (for the periodic Stokes mode).
+    mirror : (bool, bool)
+        Mesh only x <= L/2 (z <= L/2) of a cell symmetric in that plane
+        (:meth:`UnitCell.mirror_planes`; ``cell`` mode Stokes with ``symmetry=True``).
     """
     from mpi4py import MPI
 
@@ -135,6 +144,7 @@ def mesh_cell(
     comm = comm or MPI.COMM_WORLD
     mp = _resolve(params)
     check_meshable(cell)  # on every rank, before gmsh: a ValueError, not a meshing failure
+    mirror = check_mirror(cell, mirror, periodic)
     tags = stats = None
     with gmsh_session() as gmsh:
         err = None
@@ -142,7 +152,7 @@ def mesh_cell(
             try:
                 # periodic: identical meshes on opposite faces (gmsh setPeriodic); the
                 # dolfinx_mpc constraints need them (see stokes._solver._periodic_constraints)
-                tags = build(gmsh.model, cell, periodic=periodic)
+                tags = build(gmsh.model, cell, periodic=periodic, mirror=mirror)
                 stats = generate_mesh(gmsh.model, cell, mp)
                 if msh_path is not None:
                     write_msh(gmsh, msh_path)
@@ -157,7 +167,7 @@ def mesh_cell(
         mesh, ct, ft = model_to_mesh(gmsh.model, comm, 0, gdim=3)
     tags, stats = comm.bcast((tags, stats), root=0)
     log.info("meshed %s: %d cells, %.2f s", cell.packing, stats.n_cells, stats.wall_time_s)
-    return CellMesh(cell, mesh, ct, ft, tags, stats, mp, periodic)
+    return CellMesh(cell, mesh, ct, ft, tags, stats, mp, periodic, tags.mirror)
 
 
 def write_msh(gmsh, path) -> Path:
