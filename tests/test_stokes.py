@@ -100,6 +100,38 @@ def test_mirror_planes_halve_the_cell_and_give_its_forces(coarse_results, packin
             np.testing.assert_allclose(res.force(part).F, M * np.array(res.force(s.name).F))
     # the inlet faces' y-forces: ΔP × the whole fluid area of the inlet
     assert res.face_forces["inlet"][1] == pytest.approx(full.face_forces["inlet"][1], rel=2e-3)
+    # an outlet pressure adds p_out × the open sections of the pieces (necks through faces):
+    # the same on the reduced cell as on the whole (rim dofs on a plane keep only their
+    # tangential residual; the plane's reaction would add a p_out term of its own)
+    p0 = 1e5
+    hi = solve(cell, COARSE, StokesParams(solver="direct", symmetry=True, p_out=p0))
+    hi_full = solve_mesh(cm, StokesParams(solver="direct", p_out=p0))
+    for a0, a1, b0, b1 in zip(full.forces, hi_full.forces, res.forces, hi.forces, strict=True):
+        da, db = np.subtract(a1.F, a0.F), np.subtract(b1.F, b0.F)
+        # (the meshed sections differ by a few %, closed pieces by ~1e-5 p_out L²)
+        np.testing.assert_allclose(db, da, rtol=0.15, atol=1e-4 * p0 * L**2)
+    assert hi.balance_error_variational == pytest.approx(res.balance_error_variational, abs=1e-8)
+
+
+def test_the_z_plane_alone():
+    # BCC, small sphere on z = L/2 only: half the cell in z, against the whole cell
+    cell = UnitCell.from_params("BCC", d=1e-3, center=(0.001, 0.001, 0.005))
+    assert cell.mirror_planes() == (False, True)
+    full = solve(cell, COARSE, StokesParams(solver="direct"))
+    res = solve(cell, COARSE, StokesParams(solver="direct", symmetry=True))
+    assert res.mirror == (False, True) and res.n_dofs < 0.6 * full.n_dofs
+    assert [f.name for f in res.forces] == [f.name for f in full.forces]
+    assert res.balance_error_variational == pytest.approx(res.balance_error_faces, abs=1e-12)
+    F, F0 = np.array(res.force("small").F), np.array(full.force("small").F)
+    assert F[2] == 0.0 and F[1] == pytest.approx(F0[1], rel=0.03)
+    assert F[0] == pytest.approx(F0[0], rel=0.05)  # the transverse force off the x plane
+    assert res.permeability == pytest.approx(full.permeability, rel=0.04)
+    M = np.array([1.0, 1.0, -1.0])
+    for s in cell.large:
+        part = cell.mirror_partner(s.name, 2)
+        if part != s.name:
+            np.testing.assert_allclose(res.force(part).F, M * np.array(res.force(s.name).F))
+    np.testing.assert_allclose(res.face_forces["z1"], M * np.array(res.face_forces["z0"]))
 
 
 def test_mirror_planes_need_a_symmetric_cell():

@@ -63,7 +63,8 @@ class StokesParams:
         ``cell`` mode: solve only the part x <= L/2 (z <= L/2) of a cell that is symmetric
         in that plane (:meth:`dragnet.unitcells.UnitCell.mirror_planes`: the small sphere
         centred on it; a skeleton always is), with a symmetry condition there, and rebuild
-        the whole cell's forces, flux and porosity by reflection. The same problem on half
+        the whole cell's forces, flux and porosity by reflection (a cell on neither plane is
+        solved whole; ``StokesResult.mirror`` says what was used). The same problem on half
         (a quarter of) the unknowns; the meshes differ from the whole cell's, so forces agree
         with it to the mesh error, not to round-off. Used by :func:`solve`; ignored by
         :func:`solve_mesh`, which takes the mesh as built. Not with ``periodic``.
@@ -234,8 +235,9 @@ class StokesResult:
     L : float
         Cell side [m].
     mirror : tuple of bool
-        Whether the solve used the mirror planes x = L/2 and z = L/2
-        (``StokesParams.symmetry``).
+        Whether the solve used the mirror planes x = L/2 and z = L/2: those of the mesh
+        (``CellMesh.mirror``; :func:`solve` builds it with the cell's planes when
+        ``StokesParams.symmetry``).
     fields : tuple or None
         ``(u, p)`` dolfinx Functions when solved with ``keep_fields=True``.
     """

@@ -75,6 +75,8 @@ def solve(
         raise ValueError(f"resolution={resolution!r} is not one of {sorted(RESOLUTIONS)}")
     t0 = time.perf_counter()
     mirror = cell.mirror_planes() if params.symmetry else (False, False)
+    if params.symmetry and not any(mirror):
+        log.info("symmetry=True: the cell has no mirror plane (small sphere off x, z = L/2)")
     cm = mesh_cell(cell, resolution, comm=comm, periodic=params.mode == "periodic", mirror=mirror)
     t_mesh = time.perf_counter() - t0
     return solve_mesh(cm, params, t_mesh=t_mesh)
@@ -190,10 +192,25 @@ def solve_mesh(
         d = d[d < n_own]
         dofsets[name] = d
         count[d] += 1
+    r_use = r_own
+    if any(mirror):
+        # a rim dof where a neck meets a mirror plane is shared, in the whole cell, by the
+        # sphere and its partner (half each), and its residual normal to the plane cancels
+        # there; here it holds the plane's reaction: keep the tangential part only, so that
+        # the reflected forces are the whole cell's
+        r_use = r_own.copy()
+        for axis, face in ((0, "x1"), (2, "z1")):
+            if not mirror[axis // 2]:
+                continue
+            plane = fem.locate_dofs_topological(V, fdim, ft.find(tags.faces[face]))
+            plane = plane[plane < n_own]
+            for name in names:
+                if cell.mirror_partner(name, axis) != name:
+                    r_use[np.intersect1d(dofsets[name], plane), axis] = 0.0
     F_var = {}
     for name in names:
         d = dofsets[name]
-        local = (r_own[d] / count[d, None]).sum(axis=0)
+        local = (r_use[d] / count[d, None]).sum(axis=0)
         F_var[name] = force_from_residual(comm.allreduce(local, op=MPI.SUM))
     r.destroy()
 

@@ -565,7 +565,8 @@ class UnitCell:
         Used for the cut-sphere force correction (SPEC §2); sections of contact necks (normal
         to the face, or lying in it) are included. ``extent`` (the box ``[0, e]`` of a cell
         reduced by its mirror planes, :meth:`mirror_planes`) keeps the parts inside that box:
-        a section centred on a box face counts half, one beyond it not at all.
+        a section centred on a box face counts half, one beyond it not at all (no section of
+        these cells straddles a box face off its centre: R < L/2, necks end on the planes).
         """
         axis, frac = FACES[face]
         plane = frac * self.L
