@@ -135,9 +135,7 @@ def cgm_v_drag(pressure_gradient, volume, porosity, *, vector: bool | None = Non
     """
     n = _check_porosity(porosity)
     gp = np.asarray(pressure_gradient, dtype=float)
-    v = np.asarray(volume, dtype=float)
-    if np.any(~np.isfinite(v)) or np.any(v < 0):
-        raise ValueError(f"volume must be finite and >= 0 m³, got min {float(np.min(v))!r}")
+    v = _measure("volume", volume, "m³")
     return -_along(gp, v / (1.0 - n), vector, "pressure_gradient")
 
 
@@ -171,12 +169,8 @@ def cgm_s_drag(
     n = _check_porosity(porosity)
     gp = np.asarray(pressure_gradient, dtype=float)
     rho_s = _positive("rho_s", rho_s, "kg/m³")
-    ss = np.asarray(specific_surface, dtype=float)
-    if np.any(~(ss > 0)) or np.any(~np.isfinite(ss)):
-        raise ValueError(f"specific_surface must be finite and > 0 m²/kg, got {specific_surface!r}")
-    a = np.asarray(area, dtype=float)
-    if np.any(~np.isfinite(a)) or np.any(a < 0):
-        raise ValueError(f"area must be finite and >= 0 m², got min {float(np.min(a))!r}")
+    ss = _measure("specific_surface", specific_surface, "m²/kg", positive=True)
+    a = _measure("area", area, "m²")
     return -_along(gp, a / (rho_s * (1.0 - n) * ss), vector, "pressure_gradient")
 
 
@@ -215,12 +209,8 @@ def darcy_total_drag(
         Whether ``velocity`` is a vector field (last axis of 3); as for :func:`cgm_v_drag`.
     """
     v = np.asarray(velocity, dtype=float)
-    k = np.asarray(conductivity, dtype=float)
-    if np.any(~(k > 0)) or np.any(~np.isfinite(k)):
-        raise ValueError(f"conductivity must be finite and > 0 m/s, got min {float(np.min(k))!r}")
-    vol = np.asarray(volume, dtype=float)
-    if np.any(~np.isfinite(vol)) or np.any(vol < 0):
-        raise ValueError(f"volume must be finite and >= 0 m³, got min {float(np.min(vol))!r}")
+    k = _measure("conductivity", conductivity, "m/s", positive=True)
+    vol = _measure("volume", volume, "m³")
     return _along(v, _positive("gamma_w", gamma_w, "N/m³") * vol / k, vector, "velocity")
 
 
@@ -331,6 +321,16 @@ def specific_surface_binary(porosity, omega, R, r, rho_s: float) -> np.ndarray:
 def permeability_from_conductivity(conductivity, rho_w: float = RHO_W, mu: float = MU_WATER, g=G):
     """Intrinsic permeability k = K μ / (ρ_w g) [m²]."""
     return np.asarray(conductivity, dtype=float) * mu / (rho_w * g)
+
+
+def _measure(name: str, x, unit: str, positive: bool = False) -> np.ndarray:
+    """``x`` as a float array, finite and >= 0 (> 0 if ``positive``), else a ValueError."""
+    a = np.asarray(x, dtype=float)
+    bad = ~np.isfinite(a) | ((a <= 0) if positive else (a < 0))
+    if np.any(bad):
+        rule = "> 0" if positive else ">= 0"
+        raise ValueError(f"{name} must be finite and {rule} {unit}, got {float(a[bad].flat[0])!r}")
+    return a
 
 
 def _positive(name: str, value, unit: str) -> float:
