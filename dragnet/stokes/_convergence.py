@@ -193,20 +193,22 @@ def richardson(
     lo, hi = (float(v) for v in order_range)
     if not (0 < lo <= hi):
         raise ValueError(f"order_range={order_range!r} must satisfy 0 < low <= high")
-    p, pe, _ = _order(f_coarse, f_mid, f_fine, r1, r2, fb, lo, hi)
-    return p, f_fine + (f_fine - f_mid) / (r2**pe - 1.0), not (pe == p)
+    p, pe, _, f_inf = _extrapolate(f_coarse, f_mid, f_fine, r1, r2, fb, lo, hi)
+    return p, f_inf, not (pe == p)
 
 
-def _order(f1, f2, f3, r1, r2, fb, lo, hi):
-    """(observed p, order used, behaviour) of three levels coarse to fine."""
+def _extrapolate(f1, f2, f3, r1, r2, fb, lo, hi):
+    """(observed p, order used, behaviour, f∞) of three levels coarse to fine."""
     e1, e2 = f1 - f2, f2 - f3
     if e1 == 0 or e2 == 0:
-        return float("nan"), fb, "flat"
-    if e1 / e2 < 0:
-        return float("nan"), fb, "oscillating"
-    p = _observed_order(e1, e2, r1, r2)
-    behaviour = "converging" if abs(e2) < abs(e1) else "diverging"
-    return p, min(max(p, lo), hi), behaviour
+        p, pe, behaviour = float("nan"), fb, "flat"
+    elif e1 / e2 < 0:
+        p, pe, behaviour = float("nan"), fb, "oscillating"
+    else:
+        p = _observed_order(e1, e2, r1, r2)
+        pe = min(max(p, lo), hi)
+        behaviour = "converging" if abs(e2) < abs(e1) else "diverging"
+    return p, pe, behaviour, f3 + (f3 - f2) / (r2**pe - 1.0)
 
 
 def analyse_levels(
@@ -226,9 +228,7 @@ def analyse_levels(
         raise ValueError(f"the last three levels must be finer and finer, got cells {c}")
     r1, r2 = (c[1] / c[0]) ** (1 / 3), (c[2] / c[1]) ** (1 / 3)
     f1, f2, f3 = (float(x.drag) for x in lv[-3:])
-    lo, hi = ORDER_RANGE
-    p, pe, behaviour = _order(f1, f2, f3, r1, r2, float(fallback_order), lo, hi)
-    f_inf = f3 + (f3 - f2) / (r2**pe - 1.0)
+    p, pe, behaviour, f_inf = _extrapolate(f1, f2, f3, r1, r2, float(fallback_order), *ORDER_RANGE)
     assumed = not (pe == p)
     fs = SAFETY_ASSUMED if assumed else SAFETY_OBSERVED
     out = []

@@ -271,20 +271,17 @@ def solve_mesh(
                 continue
             M = np.ones(3)
             M[axis] = -1.0
-            zero = np.zeros(3)
-            new = {}
-            for d in (Fv_all, Fs_all):
-                out = {}
-                for nm in order:
-                    part = cell.mirror_partner(nm, axis)
-                    if nm in d or part in d:
-                        out[nm] = d.get(nm, zero) + M * d.get(part, zero)
-                new[id(d)] = out
-            corr_all = {
-                nm: corr_all.get(nm, 0.0) + corr_all.get(cell.mirror_partner(nm, axis), 0.0)
-                for nm in new[id(Fv_all)]
-            }
-            Fv_all, Fs_all = new[id(Fv_all)], new[id(Fs_all)]
+            part = {nm: cell.mirror_partner(nm, axis) for nm in order}
+
+            def reflect(d, zero, m, part=part):
+                return {
+                    nm: d.get(nm, zero) + m * d.get(part[nm], zero)
+                    for nm in order
+                    if nm in d or part[nm] in d
+                }
+
+            Fv_all, Fs_all = reflect(Fv_all, np.zeros(3), M), reflect(Fs_all, np.zeros(3), M)
+            corr_all = reflect(corr_all, 0.0, 1.0)  # a y-force: unchanged by the reflection
             # faces: the one at 0 stays, its mirror is the face at L; the others double
             lo, hi = {0: ("x0", "x1"), 2: ("z0", "z1")}[axis]
             ff = {}
