@@ -473,6 +473,7 @@ class Sweep:
                 "(the mode is the mode argument)"
             )
         params = StokesParams(mode=mode, **self.stokes_kw)
+        self._dp_mu = {"dp": params.dp, "mu": params.mu}  # stored in every record
         if params.dp == 0:
             raise ValueError(
                 "stokes_kw dp=0.0: the datasets store drags divided by ΔP·L², so dp must be "
@@ -584,7 +585,7 @@ class Sweep:
                 )
             return "other_settings", rec
         stored = {k: rec.get(k) for k in ("dp", "mu")}
-        want = self._physics()
+        want = self._dp_mu
         if any(v is not None and v != want[k] for k, v in stored.items()):
             # the manifest says the same, but it may have been removed or rewritten
             if not quiet:
@@ -652,13 +653,6 @@ class Sweep:
         kept = counts["ok"] + counts["other_case"] + (0 if self.retry_failed else counts["failed"])
         to_run = len(self.cases) - kept
         return SweepStatus(str(self.out_dir), len(self.cases), to_run, counts)
-
-    def _physics(self) -> dict:
-        """ΔP [Pa] and μ [Pa·s] of this sweep's solves (stored in every record)."""
-        from dragnet.stokes import StokesParams  # light: no dolfinx at import
-
-        p = StokesParams(mode=self.mode, **self.stokes_kw)
-        return {"dp": p.dp, "mu": p.mu}
 
     def _meshed_alike(self, rec: dict, packing: str) -> bool:
         """Whether a record's stored mesh settings mesh ``packing`` as this sweep's do."""
