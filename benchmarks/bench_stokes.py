@@ -42,13 +42,9 @@ print(json.dumps(dict(packing=packing, d=d, pos=pos, n_cells=res.mesh.n_cells,
     n_dofs=res.n_dofs, solver=res.solver.ksp, iterations=res.solver.iterations,
     mesh_s=res.timings.mesh, assemble_s=res.timings.assemble, solve_s=res.timings.solve,
     forces_s=res.timings.forces, total_s=wall, drag=res.small_drag_normalized,
-    balance_error=res.balance_error, mirror=list(res.mirror),
+    balance_error=res.balance_error, mirror=res.mirror_label,
     peak_mb=resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024)))
 """
-
-
-def _planes(mirror) -> str:
-    return "".join(a for a, on in zip("xz", mirror, strict=True) if on) or "-"
 
 
 def main(argv=None):
@@ -76,7 +72,7 @@ def main(argv=None):
             f"{r['iterations']:4d} it  mesh {r['mesh_s']:5.1f}  asm {r['assemble_s']:4.1f}  "
             f"solve {r['solve_s']:5.1f}  forces {r['forces_s']:4.1f}  total {r['total_s']:5.1f} s"
             f"  peak {r['peak_mb']:6.0f} MB  balance {r['balance_error']:.2e}  {r['solver']}"
-            f"  drag {r['drag']:.6e}  mirror {_planes(r['mirror'])}",
+            f"  drag {r['drag']:.6e}  mirror {r['mirror']}",
             flush=True,
         )
     if rows:

@@ -56,6 +56,7 @@ def compare(new_dir: Path, old_csv: Path) -> list[dict]:
                 "ratio_p05": float(q[0]),
                 "ratio_median": float(q[1]),
                 "ratio_p95": float(q[2]),
+                "ratio_absmax": float(np.abs(ratio).max()) if len(ratio) else float("nan"),
                 "balance_surface_median": float(grp.balance_error.median()),
                 "balance_surface_max": float(grp.balance_error.max()),
                 "balance_variational_max": float(grp.balance_error_variational.max()),
@@ -85,18 +86,20 @@ def main(argv=None) -> int:
         return 0
     print(
         f"{'new folder':32s} {'pk':4s} {'done':>11s} {'median':>7s} {'5 %':>7s} {'95 %':>7s}"
-        f" {'surf. bal. med/max':>18s} {'var. max':>8s}"
+        f" {'max |r|':>7s} {'surf. bal. med/max':>18s} {'var. max':>8s}"
     )
     for r in rows:
         name = Path(r["new"]).relative_to(ROOT) if Path(r["new"]).is_absolute() else r["new"]
         print(
             f"{str(name):32s} {r['packing']:4s} {r['n_matched']:5d}/{r['n_old']:<5d}"
             f" {100 * r['ratio_median']:+6.2f}% {100 * r['ratio_p05']:+6.2f}%"
-            f" {100 * r['ratio_p95']:+6.2f}%"
+            f" {100 * r['ratio_p95']:+6.2f}% {100 * r['ratio_absmax']:6.2f}%"
             f" {100 * r['balance_surface_median']:8.2f}%/{100 * r['balance_surface_max']:.2f}%"
             f" {r['balance_variational_max']:8.1e}"
         )
-    print("# ratio = fem_drag(new) / fem_drag(old) - 1 over the cases in both; done = matched/old")
+    print(
+        "# ratio r = fem_drag(new) / fem_drag(old) - 1 over the cases in both; done = matched/old"
+    )
     return 0
 
 

@@ -133,7 +133,10 @@ def test_the_mesh_of_a_committed_record_is_reproduced(folder, case_id):
         pytest.skip(f"record meshed with gmsh {made_with}, this is gmsh {gmsh.__version__}")
     _assert_name_denotes(rec["resolution"], rec["mesh_params"], rec["packing"])
     case = GridCase(case_id, rec["packing"], rec["d"], rec["x"], rec["y"], rec["z"])
-    cm = mesh_cell(UnitCell(case.params(clearance=rec["clearance"])), rec["resolution"])
+    # a record solved on the part its mirror planes leave (record version 2) was meshed so
+    mirror = tuple(a in rec.get("mirror", "none").replace("none", "") for a in "xz")
+    cell = UnitCell(case.params(clearance=rec["clearance"]))
+    cm = mesh_cell(cell, rec["resolution"], mirror=mirror)
     # Bit-identical on the machine and libraries that made the record (gmsh's volume against
     # dolfinx's quadrature: equal to ~1e-11). The same gmsh on another of these VMs (library
     # builds, CPU) moves a few tenths of a percent of the cells: on one the production-v1

@@ -572,6 +572,7 @@ def test_run_case_with_a_non_finite_solution_is_a_failed_record(monkeypatch):
             diagnostics=lambda: diag,
             mesh_params={},
             versions={},
+            mirror_label="none",
         )
 
     from dragnet.dataset import run_case
@@ -581,6 +582,7 @@ def test_run_case_with_a_non_finite_solution_is_a_failed_record(monkeypatch):
     assert rec["status"] == "failed", rec
     assert rec["error"].startswith("FloatingPointError: non-finite fem_drag=nan, fem_fy=nan")
     assert "balance_error=nan" in rec["error"] and rec["fem_drag"] is None
+    assert rec["mirror"] is None  # no solve to speak of
     json.dumps(rec, allow_nan=False)
 
 
@@ -639,6 +641,43 @@ def test_corrupt_record_is_detected_and_recomputed(local_sweep, tmp_path):
     assert {k: new[k] for k in PHYSICS} == {k: old[victim.stem][k] for k in PHYSICS}
     assert not list((out / "records").glob(".*.tmp"))
     assert "invalid record" in (out / "sweep.log").read_text()
+
+
+@pytest.mark.fem
+def test_symmetry_sweep_records_its_mirror_planes_and_counts_whole_records_as_done(
+    local_sweep, tmp_path
+):
+    # both GOOD cells have a mirror plane (BCC: z = L/2 and x = L/2): solved on half the cell
+    whole = _records(local_sweep[0])
+    out = tmp_path / "half"
+    s = Sweep(out, GOOD, resolution=RES, clearance=CLEARANCE, progress=False, symmetry=True).run()
+    assert (s.done, s.skipped) == (2, 0) and s.settings["symmetry"] is True
+    half = _records(out)
+    assert [half[c.case_id]["mirror"] for c in GOOD] == ["z", "x"]
+    assert all(whole[c.case_id]["mirror"] == "none" for c in GOOD)
+    for c in GOOD:
+        h, w = half[c.case_id], whole[c.case_id]
+        assert h["n_cells"] < 0.7 * w["n_cells"]  # half the domain, meshed alike
+        # the same physics on another mesh: agree to the coarse meshes' discretisation error
+        assert h["fem_drag"] == pytest.approx(w["fem_drag"], rel=0.01)  # measured 0.2-0.3 %
+        assert h["porosity_mesh"] == pytest.approx(w["porosity_mesh"], abs=2e-4)
+        assert h["balance_error_variational"] < 1e-4
+        # the reflection cancels the force across the plane exactly (a sphere centred on it)
+        assert abs(h[{"x": "fem_fx", "z": "fem_fz"}[h["mirror"]]]) <= 1e-12 * abs(h["fem_fy"])
+    # a way of solving, not a dataset setting: either kind of record counts as done
+    both = tmp_path / "whole"
+    shutil.copytree(local_sweep[0], both)
+    again = Sweep(
+        both, [*GOOD, BAD], resolution=RES, clearance=CLEARANCE, progress=False, symmetry=True
+    ).run()
+    assert (again.done, again.skipped, again.skipped_failed) == (0, 2, 1)
+    assert Sweep(out, GOOD, resolution=RES, clearance=CLEARANCE).status().complete
+    rows = read_dataset_csv(consolidate(out, out / "d.csv").csv)
+    assert [r["mirror"] for r in rows] == [half[r["case_id"]]["mirror"] for r in rows]
+    with pytest.raises(ValueError, match="symmetry=True needs mode='cell'"):
+        Sweep(out, GOOD, resolution=RES, mode="periodic", symmetry=True)
+    with pytest.raises(ValueError, match="pass symmetry=True to the sweep"):
+        Sweep(out, GOOD, resolution=RES, stokes_kw={"symmetry": True})
 
 
 @pytest.mark.fem

@@ -94,6 +94,13 @@ def register(subparsers) -> argparse.ArgumentParser:
         default="cell",
         help="boundary conditions (see 'dragnet solve --help')",
     )
+    g.add_argument(
+        "--symmetry",
+        action="store_true",
+        help="solve a cell whose small sphere is centred on x = L/2 or z = L/2 on the part "
+        "those mirror planes leave (3-5 times faster; the record's 'mirror' says what was used, "
+        "and a re-run counts records solved either way as done); cell mode only",
+    )
     g.add_argument("--workers", type=int, default=1, help="worker processes of the local executor")
     g.add_argument(
         "--executor",
@@ -250,6 +257,7 @@ def run(args: argparse.Namespace) -> int:
         retry_failed=args.retry_failed,
         progress=progress,
         stdout_to_stderr=args.json,
+        symmetry=args.symmetry,
     )
     if args.status:
         st = sweep.status()

@@ -155,6 +155,9 @@ def consolidate(
     if not include_failed:
         rows = [r for r in rows if r.get("status") == "ok"]
     _add_faxen(rows)
+    for r in rows:
+        if r.get("status") == "ok" and "mirror" not in r:
+            r["mirror"] = "none"  # records before version 2: all solved on the whole cell
     buf = io.StringIO()
     w = csv.writer(buf, lineterminator="\n")
     w.writerow(COLUMNS)

@@ -161,7 +161,9 @@ def run_case(
     raise_errors : bool
         Re-raise an error instead of returning a ``failed`` record.
     **stokes_kw
-        Other :class:`dragnet.stokes.StokesParams` fields (``mu``, ``dp``, ``solver``...).
+        Other :class:`dragnet.stokes.StokesParams` fields (``mu``, ``dp``, ``solver``...);
+        ``symmetry=True`` solves a cell with mirror planes on its reduced part (the record's
+        ``mirror``).
 
     Returns
     -------
@@ -199,6 +201,7 @@ def run_case(
             fem_fy=small.F[1],
             fem_fz=small.F[2],
             **res.diagnostics(),
+            mirror=res.mirror_label,
             mesh_params=_json_str(res.mesh_params),
             versions=_json_str(res.versions or {}),
             status="ok",
@@ -228,7 +231,15 @@ def run_case(
             error=" ".join(f"{type(err).__name__}: {err}".split()),
             traceback=traceback.format_exc(limit=20),
         )
-        for k in ("porosity_mesh", "fem_drag", "fem_drag_surface", "fem_fx", "fem_fy", "fem_fz"):
+        for k in (
+            "porosity_mesh",
+            "fem_drag",
+            "fem_drag_surface",
+            "fem_fx",
+            "fem_fy",
+            "fem_fz",
+            "mirror",
+        ):
             rec[k] = None
     rec["wall_time_s"] = time.perf_counter() - t0
     rec["finished"] = _now()

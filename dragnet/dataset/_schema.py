@@ -6,8 +6,9 @@ from dataclasses import dataclass
 
 __all__ = ["Column", "SCHEMA", "COLUMNS", "RECORD_VERSION", "schema_markdown"]
 
-#: Version of the record layout; stored in every record file.
-RECORD_VERSION = 1
+#: Version of the record layout; stored in every record file. 2 added ``mirror`` (records of
+#: version 1 were all solved on the whole cell).
+RECORD_VERSION = 2
 
 
 @dataclass(frozen=True)
@@ -145,6 +146,14 @@ _COLUMNS = (
         "str",
         "",
         "named mesh resolution (coarse, production, fine, fast, production-v1; custom otherwise)",
+    ),
+    Column(
+        "mirror",
+        "str",
+        "",
+        "mirror planes of the solve: `none` (the whole cell), `x`, `z` or `xz` (the cell reduced "
+        "by the plane x = L/2, z = L/2 or both, through which the small sphere is centred, and "
+        "the forces rebuilt by reflection: `dragnet generate --symmetry`); empty when failed",
     ),
     Column(
         "clearance",

@@ -418,6 +418,13 @@ class Sweep:
         interpreters that inherit neither MPI state nor the lock file.
     stokes_kw : dict, optional
         Other :class:`dragnet.stokes.StokesParams` fields (``mu``, ``dp``, ``solver``...).
+    symmetry : bool
+        Solve a cell whose small sphere is centred on a mirror plane (x = L/2, z = L/2) on the
+        part the planes leave, and rebuild the whole cell's forces by reflection
+        (``StokesParams(symmetry=True)``; 3–5 times faster). A way of solving, not a setting
+        of the dataset: each record says what it used (``mirror``), and a re-run counts
+        records solved either way as done (the two agree to a fraction of the discretisation
+        error, ``benchmarks/results/mirror_vs_whole.txt``). ``cell`` mode only.
     """
 
     def __init__(
@@ -434,6 +441,7 @@ class Sweep:
         stdout_to_stderr: bool = False,
         mp_context: str = "spawn",
         stokes_kw: dict | None = None,
+        symmetry: bool = False,
     ):
         if isinstance(resolution, str) and resolution not in RESOLUTIONS:
             raise ValueError(f"resolution={resolution!r} is not one of {sorted(RESOLUTIONS)}")
@@ -462,6 +470,16 @@ class Sweep:
         self.stdout_to_stderr = bool(stdout_to_stderr)
         self.mp_context = mp_context
         self.stokes_kw = dict(stokes_kw or {})
+        if "symmetry" in self.stokes_kw:
+            raise ValueError(
+                "stokes_kw symmetry: pass symmetry=True to the sweep (a way of solving, kept out "
+                "of the dataset's settings)"
+            )
+        if not isinstance(symmetry, bool):
+            raise ValueError(f"symmetry={symmetry!r} must be True or False")
+        if symmetry and mode != "cell":
+            raise ValueError(f"symmetry=True needs mode='cell', not mode={mode!r}")
+        self.symmetry = symmetry
         from dragnet.stokes import StokesParams  # light: no dolfinx at import
 
         # fails here, on a bad field, rather than in every case
@@ -672,7 +690,7 @@ class Sweep:
             self.resolution,
             self.clearance,
             self.mode,
-            self.stokes_kw,
+            dict(self.stokes_kw, symmetry=True) if self.symmetry else self.stokes_kw,
             self.stdout_to_stderr,
         )
 
@@ -770,14 +788,19 @@ class Sweep:
             summary = SweepSummary(
                 out_dir=str(self.out_dir),
                 total=len(self.cases),
-                settings=dict(self._settings(), executor=self.executor, workers=self.workers),
+                settings=dict(
+                    self._settings(),
+                    executor=self.executor,
+                    workers=self.workers,
+                    symmetry=self.symmetry,
+                ),
             )
             todo, balance, failed_ids = self._classify(summary)  # may refuse: nothing written
             self._check_manifest(warn=False)  # writes a new folder's (warned once above)
             summary.settings["workers"] = pools.workers
             log.info(
                 "sweep started: %d cases, %d to run, %d skipped (ok), %d skipped (failed); "
-                "settings %s, executor %s, %d workers, pid %d",
+                "settings %s, executor %s, %d workers, mirror planes %s, pid %d",
                 len(self.cases),
                 len(todo),
                 summary.skipped,
@@ -785,6 +808,7 @@ class Sweep:
                 self._settings(),
                 self.executor,
                 pools.workers,
+                "used where the cell has them" if self.symmetry else "not used",
                 os.getpid(),
             )
             bar = self._bar(len(todo))

@@ -272,6 +272,11 @@ class StokesResult:
         raise KeyError(f"no sphere named {name!r}; spheres: {[f.name for f in self.forces]}")
 
     @property
+    def mirror_label(self) -> str:
+        """The mirror planes used as text: ``"none"`` (whole cell), ``"x"``, ``"z"``, ``"xz"``."""
+        return "".join(a for a, on in zip("xz", self.mirror, strict=True) if on) or "none"
+
+    @property
     def total_force(self) -> float:
         """Reference total force on the packing, ΔP·L² [N]."""
         return self.params.dp * self.L**2
