@@ -3,6 +3,7 @@
 import math
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from dragnet.dataset import COLUMNS, grid_cases, random_cases, read_dataset_csv
@@ -177,3 +178,41 @@ def test_the_recomputed_records_use_the_current_production_setting():
 def test_surface_integral_balance_meets_the_half_percent_target():
     worst = max(r["balance_error"] for r in _rows("table51.csv") + _rows("random_holdout.csv"))
     assert worst <= 0.005, f"worst surface-integral balance error {worst:.4f}"
+
+
+#: estimated discretisation error of ``production`` drags, median and worst of the study
+#: (benchmarks/results/convergence-production-current.md, scale 1.0)
+_ERR_MEDIAN, _ERR_WORST = 0.0032, 0.0104
+
+
+def test_cells_related_by_the_x_z_swap_feel_the_same_forces():
+    # Swapping x and z maps a cell of each packing onto another cell (the skeleton and its
+    # necks are symmetric, the flow runs along y, x and z faces carry the same condition), and
+    # the Table 5.1 grid holds both cells of many such pairs. Each is meshed on its own, so
+    # the two drags differ by two independent mesh errors: at most twice the worst estimated
+    # error, typically less than the median one; Fx of one is Fz of the other.
+    import sys
+
+    sys.path.insert(0, str(DATA.parent / "benchmarks"))
+    from swap_pairs import rows_of, swap_pairs  # the figures of the README, same function
+
+    folder = DATA / "sweeps" / "table51-v2"
+    if not folder.is_dir():
+        pytest.skip("no recomputed grid is committed")
+    pairs = swap_pairs(rows_of(folder))
+    assert len(pairs) >= 100, f"only {len(pairs)} x-z swap pairs in {folder}"
+    # near-stagnant placements (the Moffatt-eddy corners by the necks, |drag| ~ 1e-6 ΔP L²)
+    # carry an absolute error of that order: a floor of 1e-6 ΔP L² on every bound
+    floor = 1e-6
+    for a, b in pairs:
+        scale = a["dp"] * a["L"] ** 2
+        da, db = a["fem_drag"], b["fem_drag"]
+        assert abs(da - db) <= 2 * _ERR_WORST * max(abs(da), abs(db)) + floor, (
+            a["case_id"],
+            da / db - 1,
+        )
+        size = math.hypot(a["fem_fx"], a["fem_fy"], a["fem_fz"])
+        mismatch = max(abs(a["fem_fx"] - b["fem_fz"]), abs(a["fem_fz"] - b["fem_fx"]))
+        assert mismatch <= 0.02 * size + floor * scale, (a["case_id"], mismatch / size)
+    rel = [abs(a["fem_drag"] / b["fem_drag"] - 1) for a, b in pairs if abs(a["fem_drag"]) > 1e-4]
+    assert np.median(rel) <= _ERR_MEDIAN, np.median(rel)
