@@ -453,6 +453,7 @@ def test_cli_case_sources_and_bad_input(tmp_path):
     (tmp_path / "adir").mkdir()
     for args, needle in [
         (["--consolidate-only", "--status"], "--status and --consolidate-only exclude"),
+        (["--consolidate-only", "--symmetry"], "--symmetry chooses how cases are solved"),
         (["--grid", "SC", "--packing", "BCC"], "--packing=BCC applies to --random only"),
         (["--grid", "SC", "--progress", "--no-progress"], "--progress and --no-progress"),
         (["--random", "3", "--packing", "SC", "--seed", "-1"], "--seed=-1 must be in"),
@@ -678,6 +679,18 @@ def test_symmetry_sweep_records_its_mirror_planes_and_counts_whole_records_as_do
         Sweep(out, GOOD, resolution=RES, mode="periodic", symmetry=True)
     with pytest.raises(ValueError, match="pass symmetry=True to the sweep"):
         Sweep(out, GOOD, resolution=RES, stokes_kw={"symmetry": True})
+
+
+@pytest.mark.fem
+def test_cli_symmetry_reaches_the_solve(tmp_path):
+    src = cases_csv(tmp_path / "c.csv", GOOD[:1])
+    r = run_cli(
+        "--cases", src, "--resolution", RES, "--symmetry", "--out", tmp_path / "d", "--json"
+    )
+    assert r.returncode == 0, r.stderr
+    assert json.loads(r.stdout)["settings"]["symmetry"] is True
+    (rec,) = _records(tmp_path / "d").values()
+    assert rec["mirror"] == "z" and rec["status"] == "ok"
 
 
 @pytest.mark.fem

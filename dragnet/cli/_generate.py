@@ -98,8 +98,9 @@ def register(subparsers) -> argparse.ArgumentParser:
         "--symmetry",
         action="store_true",
         help="solve a cell whose small sphere is centred on x = L/2 or z = L/2 on the part "
-        "those mirror planes leave (3-5 times faster; the record's 'mirror' says what was used, "
-        "and a re-run counts records solved either way as done); cell mode only",
+        "those mirror planes leave (about 2.5 times faster on one plane, 5 on both; the "
+        "record's 'mirror' says what was used, and a re-run counts records solved either way "
+        "as done); cell mode only",
     )
     g.add_argument("--workers", type=int, default=1, help="worker processes of the local executor")
     g.add_argument(
@@ -204,6 +205,11 @@ def _check_args(args) -> None:
         raise ValueError(
             "--status and --consolidate-only exclude each other (--status writes "
             "nothing, --consolidate-only writes the CSV)"
+        )
+    if args.symmetry and (args.consolidate_only or args.status):
+        raise ValueError(
+            "--symmetry chooses how cases are solved: it does nothing with --consolidate-only "
+            "or --status (records solved either way count alike)"
         )
     if args.packing and args.random is None:
         raise ValueError(f"--packing={args.packing} applies to --random only")

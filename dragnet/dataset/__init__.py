@@ -9,6 +9,7 @@
   :meth:`Sweep.status` says where a sweep stands without solving anything.
 - :func:`consolidate`: every valid record -> one CSV sorted by case_id.
 - :func:`relabel_resolutions`: a folder's records named after their own mesh settings.
+- :func:`swap_pairs`: rows whose cells the x <-> z swap maps onto each other (a check).
 
 Importing this package is cheap (not even numpy): the names are loaded from the private modules
 on first use, so that a worker process can set its thread counts before numpy, PETSc and gmsh
@@ -37,6 +38,7 @@ if TYPE_CHECKING:  # pragma: no cover - for linters and type checkers
         scan_records,
         sweep_lock,
     )
+    from ._symmetry import swap_pairs
 
 __all__ = [
     "CASE_STATES",
@@ -62,6 +64,7 @@ __all__ = [
     "run_case",
     "scan_records",
     "schema_markdown",
+    "swap_pairs",
     "sweep_lock",
     "unique_cases",
     "write_cases_csv",
@@ -94,6 +97,7 @@ _WHERE = {
         ),
         "_sweep",
     ),
+    "swap_pairs": "_symmetry",
 }
 
 

@@ -128,12 +128,19 @@ _COLUMNS = (
     ),
     Column("flux", "float", "m³/s", "volumetric flux through the outlet"),
     Column("permeability", "float", "m²", "k = μ U L / ΔP with U = flux / L²"),
-    Column("n_cells", "int", "", "tetrahedra of the mesh"),
-    Column("n_dofs", "int", "", "unknowns (P2 velocity + P1 pressure)"),
+    Column(
+        "n_cells", "int", "", "tetrahedra of the mesh (of the reduced cell when mirror is not none)"
+    ),
+    Column("n_dofs", "int", "", "unknowns (P2 velocity + P1 pressure) of that mesh"),
     Column("iterations", "int", "", "Krylov iterations (1 for the direct solver)"),
     Column("residual", "float", "-", "final relative residual ‖b − Ax‖ / ‖b‖"),
     Column("solver", "str", "", "linear solver (PETSc KSP + PC)"),
-    Column("wall_time_s", "float", "s", "wall time of the case: geometry, mesh, solve, forces"),
+    Column(
+        "wall_time_s",
+        "float",
+        "s",
+        "wall time of the case: geometry, mesh, solve, forces (of the reduced cell when mirrored)",
+    ),
     Column(
         "mode",
         "str",

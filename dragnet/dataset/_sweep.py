@@ -152,7 +152,8 @@ class SweepSummary:
     failed_cases : list of str
         case_id of every case of the sweep whose record is ``failed``.
     settings : dict
-        resolution, clearance, mode, executor, workers.
+        resolution, clearance, mode, stokes (other StokesParams fields), executor, workers,
+        symmetry (mirror planes used where a cell has them).
     csv : str or None
         Consolidated CSV, when one was written.
     """
@@ -421,10 +422,11 @@ class Sweep:
     symmetry : bool
         Solve a cell whose small sphere is centred on a mirror plane (x = L/2, z = L/2) on the
         part the planes leave, and rebuild the whole cell's forces by reflection
-        (``StokesParams(symmetry=True)``; 3–5 times faster). A way of solving, not a setting
-        of the dataset: each record says what it used (``mirror``), and a re-run counts
-        records solved either way as done (the two agree to a fraction of the discretisation
-        error, ``benchmarks/results/mirror_vs_whole.txt``). ``cell`` mode only.
+        (``StokesParams(symmetry=True)``; about 2.5 times faster on one plane, 5 on both). A
+        way of solving, not a setting of the dataset: each record says what it used
+        (``mirror``), and a re-run counts records solved either way as done (the two agree
+        within the discretisation error, ``benchmarks/results/mirror_vs_whole.txt``).
+        ``cell`` mode only.
     """
 
     def __init__(
