@@ -400,7 +400,7 @@ def test_status_counts_every_record_state_without_solving(tmp_path):
         rec = _fake_ok_record(case.case_id, "custom", dataclasses.asdict(mp))
         write_record(out / "records", dict(rec, packing="FCC", **{**settings, **kw}))
 
-    put(cases[0])  # ok
+    put(cases[0], wall_time_s=40.0, mirror="x")  # ok, solved on the plane x = L/2
     put(cases[1], status="failed")
     put(cases[2], mode="periodic")  # other settings
     put(cases[3], mesh_params=json.dumps(dataclasses.asdict(mp.refined(0.5))))
@@ -414,8 +414,15 @@ def test_status_counts_every_record_state_without_solving(tmp_path):
         ok=1, failed=1, missing=1, corrupt=1, other_settings=1, meshed_otherwise=2, other_case=1
     )
     assert (st.total, st.to_run, st.complete) == (8, 5, False)
+    # the estimate: the median time of the ok records of the packing (of its kind if known)
+    assert st.mirror == {"x": 1} and st.estimated_s == pytest.approx(5 * 40.0)
+    assert "1 x)" in st.format() and "0.1 worker-hours" in st.format()
     again = Sweep(out, cases, resolution=mp, clearance=CLEARANCE, retry_failed=True).status()
-    assert again.to_run == 6
+    assert again.to_run == 6 and again.estimated_s == pytest.approx(6 * 40.0)
+    assert (
+        Sweep(out, [_case("SC", 1e-3, 0.005, 0.005, 0.005)], resolution=mp).status().estimated_s
+        is None
+    )
     # a run refuses before solving or writing anything, naming the case and both placements
     with pytest.raises(ValueError, match=rf"{cases[6].case_id} \(FCC d=0.002 at"):
         sweep.run()
@@ -655,6 +662,10 @@ def test_symmetry_sweep_records_its_mirror_planes_and_counts_whole_records_as_do
     assert (s.done, s.skipped) == (2, 0) and s.settings["symmetry"] is True
     half = _records(out)
     assert [half[c.case_id]["mirror"] for c in GOOD] == ["z", "x"]
+    # what --status expects of a run (its time estimate), from the coordinates alone
+    sweep = Sweep(out, GOOD, resolution=RES, symmetry=True)
+    assert [sweep._planes_of(c) for c in GOOD] == ["z", "x"]
+    assert Sweep(out, GOOD, resolution=RES)._planes_of(GOOD[0]) == "none"
     assert all(whole[c.case_id]["mirror"] == "none" for c in GOOD)
     for c in GOOD:
         h, w = half[c.case_id], whole[c.case_id]

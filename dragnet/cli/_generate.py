@@ -117,7 +117,9 @@ def register(subparsers) -> argparse.ArgumentParser:
         "--status",
         action="store_true",
         help="solve nothing: report how many cases of the sweep have an ok or failed record "
-        "at these settings and how many a run would solve (exit 0 when complete, 1 when not)",
+        "at these settings, how many a run would solve and roughly how long it would take by "
+        "the records' times (with --symmetry: a run using the mirror planes) (exit 0 when "
+        "complete, 1 when not)",
     )
     g.add_argument(
         "--csv",
@@ -206,10 +208,10 @@ def _check_args(args) -> None:
             "--status and --consolidate-only exclude each other (--status writes "
             "nothing, --consolidate-only writes the CSV)"
         )
-    if args.symmetry and (args.consolidate_only or args.status):
+    if args.symmetry and args.consolidate_only:
         raise ValueError(
             "--symmetry chooses how cases are solved: it does nothing with --consolidate-only "
-            "or --status (records solved either way count alike)"
+            "(records solved either way count alike)"
         )
     if args.packing and args.random is None:
         raise ValueError(f"--packing={args.packing} applies to --random only")

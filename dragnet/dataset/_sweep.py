@@ -25,6 +25,7 @@ import logging
 import math
 import os
 import socket
+import statistics
 import sys
 import time
 import traceback
@@ -238,12 +239,22 @@ class SweepStatus:
         Cases the next run would solve.
     counts : dict of str to int
         Cases per record state (:data:`CASE_STATES`).
+    mirror : dict of str to int
+        ``ok`` records per ``mirror`` label (``none``: solved on the whole cell).
+    estimated_s : float or None
+        Worker time [s] the cases to run would take: for each, the median ``wall_time_s`` of
+        the ``ok`` records of its packing solved as it would be (on its mirror planes with
+        ``symmetry``, else whole), else of its packing; None when a packing has no record yet.
+        Divide by the workers for the wall time; the records' times are those of their day's
+        machine load.
     """
 
     out_dir: str
     total: int
     to_run: int
     counts: dict
+    mirror: dict = dataclasses.field(default_factory=dict)
+    estimated_s: float | None = None
 
     @property
     def complete(self) -> bool:
@@ -257,7 +268,14 @@ class SweepStatus:
     def format(self) -> str:
         """One human-readable line."""
         parts = ", ".join(f"{v} {k.replace('_', ' ')}" for k, v in self.counts.items() if v)
-        return f"sweep {self.out_dir}: {self.total} cases: {parts or 'none'}; {self.to_run} to run"
+        line = f"sweep {self.out_dir}: {self.total} cases: {parts or 'none'}; {self.to_run} to run"
+        planes = {k: v for k, v in self.mirror.items() if k != "none" and v}
+        if planes:
+            line += " (ok on mirror planes: " + ", ".join(f"{v} {k}" for k, v in planes.items())
+            line += ")"
+        if self.to_run and self.estimated_s is not None:
+            line += f", about {self.estimated_s / 3600:.1f} worker-hours by the records' times"
+        return line
 
 
 @contextlib.contextmanager
@@ -667,12 +685,41 @@ class Sweep:
         self._check_manifest(write=False, warn=False)  # the same refusal as a run's
         mine = record_settings(self._settings())
         counts = dict.fromkeys(CASE_STATES, 0)
+        mirror: dict[str, int] = {}
+        times: dict[tuple, list] = {}
+        todo = []
         for case in self.cases:
-            counts[self._state(case, mine, quiet=True)[0]] += 1
+            state, rec = self._state(case, mine, quiet=True)
+            counts[state] += 1
+            if state == "ok":
+                label = rec.get("mirror") or "none"
+                mirror[label] = mirror.get(label, 0) + 1
+                t = rec.get("wall_time_s")
+                if isinstance(t, int | float):
+                    times.setdefault((case.packing, label), []).append(t)
+                    times.setdefault((case.packing, None), []).append(t)
+            elif state != "other_case" and (state != "failed" or self.retry_failed):
+                todo.append(case)
         # a run stops on records of other placements: they are not counted as to run
         kept = counts["ok"] + counts["other_case"] + (0 if self.retry_failed else counts["failed"])
         to_run = len(self.cases) - kept
-        return SweepStatus(str(self.out_dir), len(self.cases), to_run, counts)
+        med = {k: float(statistics.median(v)) for k, v in times.items()}
+        est = 0.0
+        for case in todo:
+            t = med.get((case.packing, self._planes_of(case)), med.get((case.packing, None)))
+            if t is None:
+                est = None
+                break
+            est += t
+        return SweepStatus(str(self.out_dir), len(self.cases), to_run, counts, mirror, est)
+
+    def _planes_of(self, case: GridCase) -> str:
+        """The ``mirror`` label a run would give ``case`` (for estimates: by its coordinates)."""
+        if not self.symmetry:
+            return "none"
+        half = case.params(clearance=self.clearance).L / 2
+        on = [abs(v - half) <= 1e-9 * half for v in (case.x, case.z)]
+        return "".join(a for a, o in zip("xz", on, strict=True) if o) or "none"
 
     def _meshed_alike(self, rec: dict, packing: str) -> bool:
         """Whether a record's stored mesh settings mesh ``packing`` as this sweep's do."""
