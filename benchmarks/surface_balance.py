@@ -9,7 +9,9 @@ solve time, so that the mesh a 0.5 % surface balance would need can be read off.
 ``--split`` also prints where the surface integral changes under refinement (so where its
 error is): the y-traction summed over all sphere surfaces (as a fraction of ΔP·L², before the
 cut-sphere correction), split into its pressure and viscous parts, each near a contact
-(within ``--near`` × R of a contact point) and elsewhere.
+(within ``--near`` × R of a contact point) and elsewhere; the same sum at quadrature degree 8
+(so not a quadrature error), and the part of it from μ(∇u)ᵀn, which the exact solution does not
+have on a no-slip wall (a measure of the discrete traction's error).
 
     OMP_NUM_THREADS=1 .venv/bin/python benchmarks/surface_balance.py \
         [--scales 1.0 0.7 0.5] [--out benchmarks/results/surface_balance.txt]
@@ -129,12 +131,24 @@ def _split(cm, res, sp, near: float) -> dict:
         forms = [fem.form(e * ds(tag)) for tag in cm.tags.spheres.values()]
         return msh.comm.allreduce(sum(fem.assemble_scalar(f) for f in forms)) / tot
 
+    # not a quadrature error: the same sum at degree 8 (dolfinx estimates ~3 here)
+    ds8 = ufl.Measure(
+        "ds", domain=msh, subdomain_data=cm.facet_tags, metadata={"quadrature_degree": 8}
+    )
+    sum8 = msh.comm.allreduce(
+        sum(fem.assemble_scalar(fem.form(t_y * ds8(tag))) for tag in cm.tags.spheres.values())
+    )
+    # μ (∇u)ᵀ n vanishes on a no-slip wall for the exact solution (u = 0 there and div u = 0)
+    mu = fem.Constant(msh, sp.mu)
+    transposed = -ufl.dot(mu * ufl.grad(uh).T, n)[1]
     return {
         "pressure near": integral(t_p * w),
         "pressure far": integral(t_p * (1 - w)),
         "viscous near": integral((t_y - t_p) * w),
         "viscous far": integral((t_y - t_p) * (1 - w)),
         "sum": integral(t_y),
+        "sum (quadrature degree 8)": sum8 / tot,
+        "of which mu grad(u)^T n (exactly 0)": integral(transposed),
     }
 
 
