@@ -440,7 +440,7 @@ class Sweep:
     symmetry : bool
         Solve a cell whose small sphere is centred on a mirror plane (x = L/2, z = L/2) on the
         part the planes leave, and rebuild the whole cell's forces by reflection
-        (``StokesParams(symmetry=True)``; about 2.5 times faster on one plane, 5 on both). A
+        (``StokesParams(symmetry=True)``; 3–4 times faster on one plane, 7–10 on both). A
         way of solving, not a setting of the dataset: each record says what it used
         (``mirror``), and a re-run counts records solved either way as done (the two agree
         within the discretisation error, ``benchmarks/results/mirror_vs_whole.txt``).
