@@ -701,8 +701,7 @@ class Sweep:
             elif state != "other_case" and (state != "failed" or self.retry_failed):
                 todo.append(case)
         # a run stops on records of other placements: they are not counted as to run
-        kept = counts["ok"] + counts["other_case"] + (0 if self.retry_failed else counts["failed"])
-        to_run = len(self.cases) - kept
+        to_run = len(todo)
         med = {k: float(statistics.median(v)) for k, v in times.items()}
         est = 0.0
         for case in todo:
@@ -717,9 +716,10 @@ class Sweep:
         """The ``mirror`` label a run would give ``case`` (for estimates: by its coordinates)."""
         if not self.symmetry:
             return "none"
+        from dragnet.stokes._results import mirror_label  # light: no dolfinx
+
         half = case.params(clearance=self.clearance).L / 2
-        on = [abs(v - half) <= 1e-9 * half for v in (case.x, case.z)]
-        return "".join(a for a, o in zip("xz", on, strict=True) if o) or "none"
+        return mirror_label([abs(v - half) <= 1e-9 * half for v in (case.x, case.z)])
 
     def _meshed_alike(self, rec: dict, packing: str) -> bool:
         """Whether a record's stored mesh settings mesh ``packing`` as this sweep's do."""

@@ -13,6 +13,11 @@ __all__ = ["StokesParams", "SphereForce", "SolverInfo", "Timings", "StokesResult
 MODES = ("cell", "periodic")
 
 
+def mirror_label(mirror) -> str:
+    """``(on x = L/2, on z = L/2)`` as the records' text: ``"none"``, ``"x"``, ``"z"``, ``"xz"``."""
+    return "".join(a for a, on in zip("xz", mirror, strict=True) if on) or "none"
+
+
 @dataclass(frozen=True)
 class StokesParams:
     """Physical and solver settings of a Stokes solve.
@@ -274,7 +279,7 @@ class StokesResult:
     @property
     def mirror_label(self) -> str:
         """The mirror planes used as text: ``"none"`` (whole cell), ``"x"``, ``"z"``, ``"xz"``."""
-        return "".join(a for a, on in zip("xz", self.mirror, strict=True) if on) or "none"
+        return mirror_label(self.mirror)
 
     @property
     def total_force(self) -> float:
