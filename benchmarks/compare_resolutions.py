@@ -7,8 +7,9 @@ sweep under way needs no consolidation) with the rows of a consolidated CSV (``O
 ``case_id``. Printed per pair and packing: how many cases matched (of those in ``NEW``), the
 median and the 5–95 % range of ``fem_drag_new / fem_drag_old − 1``, and the surface-integral and
 variational balance errors of the new records. The defaults compare the recompute at
-``production`` (``data/sweeps/*-v2``) with the committed ``production-v1`` CSVs; these are the
-figures quoted in ``data/README.md`` and the README.
+``production`` (``data/sweeps/*-v2``, consolidated into ``data/*.csv``) with the
+``production-v1`` CSVs kept in ``data/v1/``; these are the figures quoted in
+``data/README.md`` and the README.
 """
 
 from __future__ import annotations
@@ -22,7 +23,7 @@ import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
 DEFAULT_PAIRS = [
-    f"data/sweeps/{name}-v2=data/{name}.csv"
+    f"data/sweeps/{name}-v2=data/v1/{name}.csv"
     for name in ("table51", "random_holdout", "random_select")
 ]
 

@@ -1,7 +1,7 @@
 """The README's results table: the shipped model, CGM-V, CGM-S and Faxén beside the study.
 
     .venv/bin/python benchmarks/results_table.py [--data data/table51.csv]
-        [--holdout data/random_holdout.csv]
+        [--holdout data/random_holdout.csv] [--model FILE.npz]
 
 Prints Markdown: data coverage, then MSE / RMSE / R² and the median relative error on the
 model's test split and on the random hold-out set, with the study's values (SPEC §4).
@@ -42,8 +42,11 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
     ap.add_argument("--data", type=Path, default=ROOT / "data" / "table51.csv")
     ap.add_argument("--holdout", type=Path, default=ROOT / "data" / "random_holdout.csv")
+    ap.add_argument(
+        "--model", type=Path, default=None, help="a model file (default: the shipped model)"
+    )
     args = ap.parse_args(argv)
-    model = load_model()
+    model = load_model(args.model) if args.model else load_model()
     data = read_training_csv(args.data, features=model.feature_names)
     extra = {}
     if args.holdout.is_file():

@@ -40,9 +40,12 @@ def test_committed_dataset_rows(name):
     assert rows, f"{name} is empty"
     ids = [r["case_id"] for r in rows]
     assert len(set(ids)) == len(ids)
-    # one dataset, one mesh setting, still known by the name the rows carry
-    assert len({(r["resolution"], r["mesh_params"]) for r in rows}) == 1
-    _assert_name_denotes(rows[0]["resolution"], rows[0]["mesh_params"], rows[0]["packing"])
+    # one dataset, one resolution name, which still meshes every row's packing as the row
+    # was meshed (a setting refined for one packing leaves the others' records standing,
+    # with the former settings stored: one stored text per packing and epoch)
+    assert len({r["resolution"] for r in rows}) == 1
+    for key in sorted({(r["packing"], r["mesh_params"]) for r in rows}):
+        _assert_name_denotes(rows[0]["resolution"], key[1], key[0])
     for r in rows:
         assert r["status"] == "ok", (r["case_id"], r["error"])
         assert r["mode"] == "cell"

@@ -270,15 +270,122 @@ def test_consolidate_refuses_a_non_dataset_folder_and_warns_of_mixtures(tmp_path
     out = tmp_path / "ds"
     prod = dataclasses.asdict(RESOLUTIONS["production"])
     coarse = dataclasses.asdict(RESOLUTIONS["coarse"])
-    for cid, mp, x in (("A", prod, 1e-3), ("B", prod, 1e-3), ("C", coarse, 2e-3)):
-        rec = _fake_ok_record(cid, "production", mp)
+    for cid, name, mp, x in (
+        ("A", "production", prod, 1e-3),
+        ("B", "production", prod, 1e-3),
+        ("C", "coarse", coarse, 2e-3),
+    ):
+        rec = _fake_ok_record(cid, name, mp)
         rec.update(packing="SC", x=x, y=5e-3, z=5e-3)
         write_record(out / "records", rec)
     with caplog.at_level(logging.WARNING, logger="dragnet.dataset"):
         cons = consolidate(out)
-    assert cons.rows == 3
+    assert cons.rows == 3 and cons.stale == {}
     assert "1 placement(s) stored under several case ids (first: ['A', 'B'])" in caplog.text
     assert "the SC records were made with 2 different settings" in caplog.text
+
+
+def test_consolidate_leaves_out_the_records_a_sweep_would_recompute(tmp_path, caplog):
+    # e.g. "production" refined for FCC and the folder consolidated before the FCC cases are
+    # redone: their rows would carry the name of settings they were not meshed with
+    import dataclasses
+    import logging
+
+    from dragnet.unitcells import RESOLUTIONS
+
+    out = tmp_path / "ds"
+    Sweep(out, [], resolution="coarse", clearance=CLEARANCE)._check_manifest()  # no solve
+    coarse = dataclasses.asdict(RESOLUTIONS["coarse"])
+    other = dataclasses.asdict(RESOLUTIONS["coarse"].refined(0.5))
+    fine = dataclasses.asdict(RESOLUTIONS["fine"])
+    cases = {k: _case("SC", 1e-3, 0.005, 0.005, 0.001 * k) for k in range(1, 6)}
+    stored = {
+        1: dict(resolution="coarse", mesh_params=json.dumps(coarse)),  # stands
+        2: dict(resolution="coarse", mesh_params=json.dumps(other)),  # meshed otherwise
+        3: dict(resolution="fine", mesh_params=json.dumps(fine)),  # not this folder's
+        4: dict(resolution="coarse", mesh_params=json.dumps(other), status="failed"),
+        5: dict(resolution="coarse", mesh_params=json.dumps(coarse), clearance=1e-4),
+    }
+    for k, kw in stored.items():
+        c = cases[k]
+        rec = _fake_ok_record(c.case_id, "coarse", coarse)
+        rec.update(packing="SC", x=c.x, y=c.y, z=c.z, clearance=CLEARANCE, mode="cell")
+        write_record(out / "records", dict(rec, **kw))
+    with caplog.at_level(logging.WARNING, logger="dragnet.dataset"):
+        cons = consolidate(out)
+    assert [r["case_id"] for r in read_dataset_csv(cons.csv)] == [cases[1].case_id]
+    assert set(cons.stale) == {cases[k].case_id for k in (2, 3, 4, 5)}
+    assert "meshed otherwise than resolution 'coarse' now meshes SC" in cons.stale[cases[2].case_id]
+    assert "differ from the folder's" in cons.stale[cases[3].case_id]
+    assert "4 record(s) left out, a sweep of the folder would recompute them" in caplog.text
+    # the sweep agrees, the failed record included: it failed with other mesh settings
+    st = Sweep(out, list(cases.values()), resolution="coarse", clearance=CLEARANCE).status()
+    assert st.counts["ok"] == 1 and st.counts["meshed_otherwise"] == 2, st.counts
+    assert st.counts["other_settings"] == 2
+    # without a manifest each record's own resolution name decides
+    (out / "sweep.json").unlink()
+    cons = consolidate(out)
+    assert set(cons.stale) == {cases[k].case_id for k in (2, 4)}
+    r = run_cli("--consolidate-only", "--out", out)
+    assert r.returncode == 0 and "2 records left out" in r.stdout, r.stderr
+
+
+def test_a_failed_record_stores_the_mesh_settings_it_failed_with():
+    # (a worker lost to a crash or an out-of-memory kill, as a solve that raised)
+    import dataclasses
+
+    from dragnet.dataset._record import failed_record
+    from dragnet.unitcells import RESOLUTIONS
+
+    rec = failed_record(GOOD[0], "coarse", CLEARANCE, "cell", MemoryError("killed"))
+    assert rec["status"] == "failed" and "MemoryError: killed" in rec["error"]
+    want = json.loads(json.dumps(dataclasses.asdict(RESOLUTIONS["coarse"])))
+    assert json.loads(rec["mesh_params"]) == want
+    assert failed_record(GOOD[0], "no-such", CLEARANCE, "cell", "x")["mesh_params"] is None
+
+
+def test_consolidate_gives_faxen_to_ok_rows_beside_an_invalid_failed_one(tmp_path):
+    out = tmp_path / "ds"
+    ok = _fake_ok_record("A", "coarse", {})
+    ok.update(packing="SC", d=1e-3, x=5e-3, y=5e-3, z=5e-3, L=0.01, mesh_params=None)
+    ok.pop("mirror")  # a record of version 1 (before mirror planes): solved whole
+    bad = dict(ok, case_id="B", status="failed", x=0.02)  # outside the cell
+    for rec in (ok, bad):
+        write_record(out / "records", rec)
+    rows = {r["case_id"]: r for r in read_dataset_csv(consolidate(out).csv)}
+    assert rows["A"]["faxen"] is not None and 0 < rows["A"]["faxen"] < 1
+    assert rows["B"]["faxen"] is None
+    assert rows["A"]["mirror"] == "none" and rows["B"]["mirror"] == ""
+
+
+def test_status_estimate_takes_the_time_of_the_kind_of_solve_a_run_makes(tmp_path):
+    import dataclasses
+
+    from dragnet.unitcells import MeshParams, table51_cases
+
+    mp = MeshParams(scale=1.7)
+    half = 0.005
+    grid = table51_cases("SC", clearance=CLEARANCE)
+    x_only = [c for c in grid if c.x == half and c.z != half]
+    neither = [c for c in grid if c.x != half and c.z != half]
+    done, on_x = x_only[:1] + neither[:1], x_only[1]
+    off = neither[1]
+    # 2 pm off the plane: the solve uses no plane, nor may the estimate
+    near = GridCase("near", "SC", on_x.d, half + 2e-12, on_x.y, on_x.z)
+    out = tmp_path / "s"
+    for c, label, t in ((done[0], "x", 10.0), (done[1], "none", 40.0)):
+        rec = _fake_ok_record(c.case_id, "custom", dataclasses.asdict(mp))
+        rec.update(packing="SC", d=c.d, x=c.x, y=c.y, z=c.z, clearance=CLEARANCE, mode="cell")
+        write_record(out / "records", dict(rec, mirror=label, wall_time_s=t))
+    kw = dict(resolution=mp, clearance=CLEARANCE, progress=False)
+    sweep = Sweep(out, done + [on_x, off, near], symmetry=True, **kw)
+    assert UnitCell(near.params(clearance=CLEARANCE)).mirror_planes() == (False, False)
+    assert [sweep._planes_of(c) for c in (on_x, off, near)] == ["x", "none", "none"]
+    st = sweep.status()
+    assert st.to_run == 3 and st.estimated_s == pytest.approx(10.0 + 40.0 + 40.0)
+    # without --symmetry every case is solved whole
+    st = Sweep(out, done + [on_x, off, near], **kw).status()
+    assert st.estimated_s == pytest.approx(3 * 40.0)  # the whole cells' median
 
 
 def test_sweep_refuses_a_start_method_whose_workers_cannot_check_their_parent(tmp_path):
@@ -458,9 +565,13 @@ def test_cli_case_sources_and_bad_input(tmp_path):
     assert not (tmp_path / "m").exists()
     # conflicting or unusable options: refused before anything is read or written
     (tmp_path / "adir").mkdir()
+    (tmp_path / "empty.csv").write_text("case_id,packing,d,x,y,z\n")
     for args, needle in [
         (["--consolidate-only", "--status"], "--status and --consolidate-only exclude"),
         (["--consolidate-only", "--symmetry"], "--symmetry chooses how cases are solved"),
+        (["--consolidate-only", "--limit", "3", "--shuffle"], "--limit, --shuffle choose which"),
+        (["--consolidate-only", "--retry-failed"], "--retry-failed choose which cases"),
+        (["--cases", tmp_path / "empty.csv"], "empty.csv' lists none"),
         (["--grid", "SC", "--packing", "BCC"], "--packing=BCC applies to --random only"),
         (["--grid", "SC", "--progress", "--no-progress"], "--progress and --no-progress"),
         (["--random", "3", "--packing", "SC", "--seed", "-1"], "--seed=-1 must be in"),
@@ -547,6 +658,9 @@ def test_csv_schema(local_sweep):
             if name == "faxen":  # derived at consolidation, not stored in the records
                 from dragnet.faxen import faxen_drag
 
+                if rec["status"] != "ok":  # (an invalid placement may lie outside the cell)
+                    assert v is None
+                    continue
                 want = faxen_drag(rec["packing"], rec["d"], [rec["x"], rec["y"], rec["z"]])[0]
                 assert v == pytest.approx(want, rel=1e-12)
                 continue

@@ -90,16 +90,13 @@ def test_mirror_planes_halve_the_cell_and_give_its_forces(coarse_results, packin
     assert res.small_drag == pytest.approx(full.small_drag, rel=0.03)
     assert res.permeability == pytest.approx(full.permeability, rel=0.04)
     assert res.porosity == pytest.approx(full.porosity, rel=2e-3)
-    for fa, fb in zip(full.forces, res.forces, strict=True):  # pieces: within 0.2 % of ΔP·L²
-        assert fb.F[1] == pytest.approx(fa.F[1], rel=0.03, abs=2e-3 * full.total_force)
-    # a sphere beyond a plane is its partner's mirror image
-    M = np.array([-1.0, 1.0, 1.0])
-    for s in cell.large:
-        part = cell.mirror_partner(s.name, 0)
-        if mirror[0] and part != s.name:
-            np.testing.assert_allclose(res.force(part).F, M * np.array(res.force(s.name).F))
-    # the inlet faces' y-forces: ΔP × the whole fluid area of the inlet
-    assert res.face_forces["inlet"][1] == pytest.approx(full.face_forces["inlet"][1], rel=2e-3)
+    # every piece, in all three components (those beyond a plane come from reflection)
+    for fa, fb in zip(full.forces, res.forces, strict=True):  # within 0.2 % of ΔP·L²
+        np.testing.assert_allclose(fb.F, fa.F, rtol=0.03, atol=2e-3 * full.total_force)
+    for fc in full.face_forces:
+        np.testing.assert_allclose(
+            res.face_forces[fc], full.face_forces[fc], rtol=0.03, atol=2e-3 * full.total_force
+        )
     # an outlet pressure adds p_out × the open sections of the pieces (necks through faces):
     # the same on the reduced cell as on the whole (rim dofs on a plane keep only their
     # tangential residual; the plane's reaction would add a p_out term of its own)
@@ -126,12 +123,13 @@ def test_the_z_plane_alone():
     assert F[2] == 0.0 and F[1] == pytest.approx(F0[1], rel=0.03)
     assert F[0] == pytest.approx(F0[0], rel=0.05)  # the transverse force off the x plane
     assert res.permeability == pytest.approx(full.permeability, rel=0.04)
-    M = np.array([1.0, 1.0, -1.0])
-    for s in cell.large:
-        part = cell.mirror_partner(s.name, 2)
-        if part != s.name:
-            np.testing.assert_allclose(res.force(part).F, M * np.array(res.force(s.name).F))
-    np.testing.assert_allclose(res.face_forces["z1"], M * np.array(res.face_forces["z0"]))
+    # the pieces beyond the plane (reflected) and the faces against the whole cell's
+    for fa, fb in zip(full.forces, res.forces, strict=True):
+        np.testing.assert_allclose(fb.F, fa.F, rtol=0.03, atol=2e-3 * full.total_force)
+    for fc in full.face_forces:
+        np.testing.assert_allclose(
+            res.face_forces[fc], full.face_forces[fc], rtol=0.03, atol=2e-3 * full.total_force
+        )
 
 
 def test_mirror_planes_need_a_symmetric_cell():
@@ -189,6 +187,43 @@ def test_outlet_pressure_moves_neither_whole_spheres_nor_the_balance(coarse_resu
     # sections of this mesh agree, the Table 5.1 data has cases where they differ by 4e-5 L²)
     assert res.balance_error_variational == pytest.approx(ref.balance_error_variational, abs=1e-8)
     assert res.balance_error == pytest.approx(ref.balance_error, abs=1e-8)
+
+
+def test_the_cut_correction_splits_each_section_between_its_sides():
+    # SC skeleton, touching: its eight spheres are alike (lattice symmetry), fused through
+    # the inlet and outlet by necks and to each other at y = L/2. ΔP/2 × each neck section
+    # gives all eight ΔP·L²/8, whatever the outlet pressure; closing a section with its own
+    # face's pressure would split them by (ΔP + 2 p_out) × the neck section (3.5 %).
+    cm = mesh_cell(UnitCell.from_params("SC", d=None), COARSE)
+    res = solve_mesh(cm, StokesParams(solver="direct"))
+    hi = solve_mesh(cm, StokesParams(solver="direct", p_out=10 * res.params.dp))
+    for r in (res, hi):
+        for f in r.forces:
+            assert f.F[1] == pytest.approx(r.total_force / 8, rel=5e-3), (f.name, r.params)
+    # BCC without contacts: the corner eighths at the inlet and their mirror images in
+    # y = L/2 at the outlet differ by ΔP × their section (each gets half of its ΔP·A)
+    touching = math.sqrt(3) / 4 * L
+    cell = UnitCell.from_params("BCC", d=None, skeleton_radius=0.9 * touching)
+    assert not cell.necks
+    res = solve(cell, COARSE, StokesParams(solver="direct"))
+    cut = cell.cut_areas("inlet")
+    assert len(cut) == 4
+    for name, area in cut.items():
+        f, g = res.force(name), res.force(_y_mirror(name))
+        half = pytest.approx(res.params.dp * area / 2, rel=1e-3)  # (scaled to the mesh's)
+        assert f.cut_correction == half and g.cut_correction == half
+        diff = abs(g.F[1] - f.F[1])
+        assert diff == pytest.approx(res.params.dp * area, rel=0.03), (name, diff)
+
+
+def _y_mirror(name):
+    """The piece opposite ``name`` across y = L/2 (lattice-site names carry x, y, z digits)."""
+    head, _, digits = name.rpartition("_")
+    if len(digits) == 3 and set(digits) <= {"0", "1"}:
+        return f"{head}_{digits[0]}{1 - int(digits[1])}{digits[2]}"
+    if digits in ("y0", "y1"):
+        return f"{head}_y{1 - int(digits[1])}"
+    return name
 
 
 @pytest.mark.parametrize("packing", ["SC", "BCC", "FCC"])
@@ -318,7 +353,9 @@ def test_direct_solver_options_reach_mumps_in_and_out_of_core(coarse_results, ou
         (dict(solver="lu"), "solver='lu' is not one of"),
         (dict(mu=0.0), "mu=0.0 must be a finite viscosity > 0"),
         (dict(mu="1e-3"), "mu='1e-3' must be a real number"),
-        (dict(rtol=1.0), r"rtol=1.0 must be in \(0, 1\)"),
+        (dict(rtol=1.0), r"rtol=1.0 must be in \(0, 1e-08\]"),
+        (dict(rtol=1e-4, solver="iterative"), r"rtol=0.0001 must be in \(0, 1e-08\]"),
+        (dict(mode="periodic", p_out=1e5), "p_out=100000.0 has no meaning in mode='periodic'"),
         (dict(dp=float("inf")), "dp=inf must be finite"),
         (dict(max_it=2.5), "max_it=2.5 must be an integer >= 1"),
         (dict(max_it=True), "max_it=True must be an integer >= 1"),
@@ -364,7 +401,7 @@ def test_richardson_clamps_low_orders_and_falls_back_on_oscillation():
     # oscillation: no observed order, the fallback one
     p, finf, assumed = richardson(1.0, 1.01, 1.0, 1.2, fallback_order=2.0)
     assert math.isnan(p) and assumed and finf == pytest.approx(1.0 - 0.01 / 0.44)
-    with pytest.raises(ValueError, match="ratio 1.0 must be finite and > 1"):
+    with pytest.raises(ValueError, match=r"ratio 1.0 must be finite and in \(1, 100\]"):
         richardson(1.0, 1.1, 1.2, 1.0)
     with pytest.raises(ValueError, match="fallback_order=0"):
         richardson(1.0, 1.1, 1.2, 1.2, fallback_order=0)
@@ -402,6 +439,14 @@ def test_analyse_levels_uses_effective_ratios_and_gci():
     assert flat.extrapolated == levels[1].drag and flat.levels[2].error_estimate == 0.0
     with pytest.raises(ValueError, match="finer and finer"):
         analyse_levels(levels[::-1])
+    # bad input named (not a ZeroDivisionError, nor a silent "diverging" order from a NaN)
+    with pytest.raises(ValueError, match="fallback_order=0.0 must be finite and > 0"):
+        analyse_levels(levels, fallback_order=0)
+    nan = dataclasses.replace(levels[0], drag=float("nan"))
+    with pytest.raises(ValueError, match="the levels' values must be finite, got nan"):
+        analyse_levels([nan, *levels[1:]])
+    with pytest.raises(ValueError, match="refinement ratio 1000000.0 must be finite and in"):
+        richardson(1.0, 0.5, 0.25, 1e6)
 
 
 @pytest.mark.mpi

@@ -109,13 +109,3 @@ def run(args: argparse.Namespace) -> int:
             f"balance {lv.balance_error:.2e}"
         )
     return 0
-    print(
-        f"observed order {st.order:.3g}{' (unusable: p=2 assumed)' if st.assumed_order else ''},"
-        f" extrapolated normalised drag {st.extrapolated:.6e}"
-    )
-    for lv in st.levels:
-        print(
-            f"  scale {lv.scale:.3f}: {lv.n_cells} cells, {lv.n_dofs} dofs, drag {lv.drag:.6e}"
-            f", est. error {100 * lv.error_estimate:.2f} %, balance {lv.balance_error:.2e}"
-        )
-    return 0

@@ -213,6 +213,21 @@ def _check_args(args) -> None:
             "--symmetry chooses how cases are solved: it does nothing with --consolidate-only "
             "(records solved either way count alike)"
         )
+    if args.consolidate_only:
+        ignored = [
+            opt
+            for opt, given in (
+                ("--limit", args.limit is not None),
+                ("--shuffle", args.shuffle),
+                ("--retry-failed", args.retry_failed),
+            )
+            if given
+        ]
+        if ignored:
+            raise ValueError(
+                f"{', '.join(ignored)} choose which cases are solved: nothing with "
+                "--consolidate-only, which writes every record of --out that stands"
+            )
     if args.packing and args.random is None:
         raise ValueError(f"--packing={args.packing} applies to --random only")
     if args.progress and args.no_progress:
@@ -241,13 +256,16 @@ def run(args: argparse.Namespace) -> int:
         else:
             print(
                 f"{res.csv}: {res.rows} rows ({res.ok} ok, {res.failed} failed), "
-                f"{len(res.invalid)} invalid record files skipped"
+                f"{len(res.invalid)} invalid record files skipped, {len(res.stale)} records "
+                "left out that a sweep of the folder would recompute"
             )
         return 0
     if args.workers < 1:
         raise ValueError(f"--workers={args.workers} must be >= 1")
     cases = _cases(args)
     if not cases and args.limit != 0 and getattr(args, "random", None) != 0:
+        if args.cases:
+            raise ValueError(f"no cases to run: --cases={args.cases!r} lists none")
         # e.g. a clearance that leaves no valid grid placement: say so, do not report "complete"
         raise ValueError(
             f"no cases to run: the selection is empty (with --clearance={args.clearance} m no "

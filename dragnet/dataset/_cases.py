@@ -9,6 +9,7 @@ when the sweep builds its cell.
 from __future__ import annotations
 
 import csv
+import io
 import math
 import os
 import re
@@ -154,12 +155,18 @@ def read_cases_csv(path: str | os.PathLike) -> list[GridCase]:
 
 
 def write_cases_csv(cases: Iterable[GridCase], path: str | os.PathLike) -> None:
-    """Write cases as a CSV that :func:`read_cases_csv` reads back."""
-    with open(path, "w", newline="", encoding="utf-8") as f:
-        w = csv.writer(f)
-        w.writerow(["case_id", "packing", "d", "x", "y", "z"])
-        for c in cases:
-            w.writerow([c.case_id, c.packing, repr(c.d), repr(c.x), repr(c.y), repr(c.z)])
+    """Write cases as a CSV that :func:`read_cases_csv` reads back.
+
+    Atomic: a reader sees the old file or the whole new one, never a shorter list of cases.
+    """
+    from dragnet._io import atomic_write_text
+
+    buf = io.StringIO()
+    w = csv.writer(buf)
+    w.writerow(["case_id", "packing", "d", "x", "y", "z"])
+    for c in cases:
+        w.writerow([c.case_id, c.packing, repr(c.d), repr(c.x), repr(c.y), repr(c.z)])
+    atomic_write_text(path, buf.getvalue())
 
 
 def unique_cases(cases: Iterable[GridCase]) -> list[GridCase]:

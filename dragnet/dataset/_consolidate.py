@@ -5,13 +5,16 @@ from __future__ import annotations
 import csv
 import dataclasses
 import io
+import json
 import logging
 import os
 from pathlib import Path
 
-from ._record import atomic_write_bytes
+from dragnet.unitcells import RESOLUTIONS
+
+from ._record import atomic_write_bytes, record_settings
 from ._schema import COLUMNS, SCHEMA
-from ._sweep import _stored_mesh_params, scan_records
+from ._sweep import MANIFEST_NAME, _meshed_alike, _stored_mesh_params, scan_records
 
 __all__ = ["consolidate", "Consolidation", "read_dataset_csv"]
 
@@ -32,6 +35,10 @@ class Consolidation:
         Rows with status ``ok`` / ``failed``.
     invalid : dict
         Record files that were skipped (file name -> reason): truncated, checksum mismatch...
+    stale : dict
+        Valid records left out (case_id -> reason) because a sweep of the folder would
+        recompute them: settings other than the folder's ``sweep.json``, or mesh settings
+        that their resolution's name no longer gives their packing.
     """
 
     csv: str
@@ -39,6 +46,7 @@ class Consolidation:
     ok: int
     failed: int
     invalid: dict
+    stale: dict = dataclasses.field(default_factory=dict)
 
     def to_dict(self) -> dict:
         """Plain-JSON representation."""
@@ -61,21 +69,65 @@ def _add_faxen(rows: list[dict]) -> None:
 
     from dragnet.faxen import faxen_drag
 
-    todo = [r for r in rows if r.get("faxen") is None and r.get("d") and r.get("packing")]
-    for pk in {r["packing"] for r in todo}:
-        sub = [r for r in todo if r["packing"] == pk]
+    # ok rows only: a failed case may be an invalid placement (outside the cell, d <= 0), and
+    # one such row must not cost its packing's other rows their value
+    todo = [
+        r
+        for r in rows
+        if r.get("faxen") is None and r.get("status") == "ok" and r.get("d") and r.get("packing")
+    ]
+    for key in {(r["packing"], r.get("L")) for r in todo}:
+        sub = [r for r in todo if (r["packing"], r.get("L")) == key]
         try:
             vals = faxen_drag(
-                pk,
+                key[0],
                 np.array([r["d"] for r in sub], dtype=float),
                 np.array([[r["x"], r["y"], r["z"]] for r in sub], dtype=float),
-                L=float(sub[0].get("L") or 0.01),
+                L=float(key[1] or 0.01),
             )
         except (ValueError, FileNotFoundError) as err:
-            log.warning("no Faxén column for %s: %s", pk, err)
+            log.warning("no Faxén column for %s: %s", key[0], err)
             continue
         for r, v in zip(sub, vals, strict=True):
             r["faxen"] = float(v)
+
+
+def _stale_reason(rec: dict, manifest: dict | None) -> str | None:
+    """Why a sweep of the folder would recompute ``rec`` (as ``Sweep`` decides), else None."""
+    if manifest is not None:
+        want = record_settings(manifest)
+        if record_settings(rec) != want:
+            return f"settings {record_settings(rec)} differ from the folder's {want}"
+        from dragnet.stokes._results import StokesParams  # light: no dolfinx
+
+        try:
+            want_sp = StokesParams(mode=want["mode"], **(manifest.get("stokes") or {}))
+        except (TypeError, ValueError):  # not settings a sweep could run: nothing to compare
+            want_sp = None
+        for k in ("dp", "mu"):
+            w = getattr(want_sp, k, None)
+            if w is not None and rec.get(k) is not None and rec[k] != w:
+                return f"{k}={rec[k]!r}, the folder's sweep uses {w!r}"
+    name, packing = rec.get("resolution"), rec.get("packing")
+    if isinstance(name, str) and name in RESOLUTIONS:
+        resolution = RESOLUTIONS[name]
+    elif manifest is not None:  # custom settings: the folder's
+        resolution = _stored_mesh_params(manifest.get("mesh_params"))
+    else:
+        return None
+    if resolution is not None and packing and not _meshed_alike(rec, packing, resolution):
+        return f"meshed otherwise than resolution {name!r} now meshes {packing}"
+    return None
+
+
+def _read_manifest(out_dir: Path) -> dict | None:
+    path = out_dir / MANIFEST_NAME
+    if not path.is_file():
+        return None
+    try:
+        return json.loads(path.read_text())
+    except (OSError, json.JSONDecodeError) as e:
+        raise ValueError(f"{path} is unreadable ({e}); remove it to consolidate") from None
 
 
 def _warn_mixed(rows: list[dict], out_dir: Path) -> None:
@@ -147,10 +199,25 @@ def consolidate(
         # e.g. the parent of the dataset folders: an empty CSV could replace a real one
         raise ValueError(f"{out_dir} is not a dataset folder (no records/ and no sweep.json)")
     csv_path = Path(csv_path) if csv_path is not None else out_dir / "dataset.csv"
+    manifest = _read_manifest(out_dir)
     good, bad = scan_records(out_dir)
     for name, why in bad.items():
         log.warning("skipping invalid record %s: %s", name, why)
-    rows = [good[k] for k in sorted(good)]
+    rows, stale = [], {}
+    for k in sorted(good):
+        why = _stale_reason(good[k], manifest)
+        if why is None:
+            rows.append(good[k])
+        else:
+            stale[good[k]["case_id"]] = why
+    if stale:
+        first = next(iter(stale.items()))
+        log.warning(
+            "%s: %d record(s) left out, a sweep of the folder would recompute them (first: %s: %s)",
+            out_dir,
+            len(stale),
+            *first,
+        )
     _warn_mixed(rows, out_dir)
     if not include_failed:
         rows = [r for r in rows if r.get("status") == "ok"]
@@ -165,7 +232,7 @@ def consolidate(
         w.writerow([_cell(r.get(c)) for c in COLUMNS])
     atomic_write_bytes(csv_path, buf.getvalue().encode("utf-8"))
     n_ok = sum(1 for r in rows if r.get("status") == "ok")
-    return Consolidation(str(csv_path), len(rows), n_ok, len(rows) - n_ok, bad)
+    return Consolidation(str(csv_path), len(rows), n_ok, len(rows) - n_ok, bad, stale)
 
 
 def read_dataset_csv(csv_path: str | os.PathLike) -> list[dict]:

@@ -101,6 +101,12 @@ def _blank(case: GridCase, resolution, clearance: float, mode: str) -> dict:
         traceback="",
         record_version=RECORD_VERSION,
     )
+    # the settings it is solved (or fails) with: a sweep redoes a failed case too once they
+    # change; an ok record stores those of its solve
+    try:
+        rec["mesh_params"] = _json_str(mesh_params_dict(resolution))
+    except (KeyError, TypeError):  # not a resolution: the case fails and says so
+        pass
     return rec
 
 

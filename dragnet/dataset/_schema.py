@@ -95,7 +95,8 @@ _COLUMNS = (
         "float",
         "-",
         "Faxén drag of the small sphere on the skeleton-only flow, 3πμd(u + d²/24 ∇²u) / (ΔP L²) "
-        "(`dragnet.faxen`; derived at consolidation from the shipped skeleton fields)",
+        "(`dragnet.faxen`; derived at consolidation from the shipped skeleton fields; empty "
+        "for failed cases)",
     ),
     Column(
         "fem_drag",

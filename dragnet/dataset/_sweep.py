@@ -634,7 +634,7 @@ class Sweep:
                     want,
                 )
             return "other_settings", rec
-        if rec.get("status") == "ok" and not self._meshed_alike(rec, case.packing):
+        if not self._meshed_alike(rec, case.packing):
             # the resolution's name now means other settings for this packing
             if not quiet:
                 log.warning(
@@ -713,25 +713,27 @@ class Sweep:
         return SweepStatus(str(self.out_dir), len(self.cases), to_run, counts, mirror, est)
 
     def _planes_of(self, case: GridCase) -> str:
-        """The ``mirror`` label a run would give ``case`` (for estimates: by its coordinates)."""
+        """The ``mirror`` label a run would give ``case`` (for the time estimate)."""
         if not self.symmetry:
             return "none"
         from dragnet.stokes._results import mirror_label  # light: no dolfinx
+        from dragnet.unitcells import UnitCell
+        from dragnet.unitcells._cell import _TOL
 
-        half = case.params(clearance=self.clearance).L / 2
-        return mirror_label([abs(v - half) <= 1e-9 * half for v in (case.x, case.z)])
+        # the test of UnitCell.mirror_planes (a run's): the skeleton symmetric in the plane
+        # (once per packing) and the small sphere centred on it, to the same tolerance
+        params = case.params(clearance=self.clearance)
+        cache = self.__dict__.setdefault("_skeleton_planes", {})
+        key = (case.packing, params.L, params.skeleton_radius)
+        if key not in cache:
+            cache[key] = UnitCell(dataclasses.replace(params, small=None)).mirror_planes()
+        c, half = params.small.center, params.L / 2
+        on = [cache[key][i] and abs(c[a] - half) <= _TOL * params.L for i, a in ((0, 0), (1, 2))]
+        return mirror_label(on)
 
     def _meshed_alike(self, rec: dict, packing: str) -> bool:
         """Whether a record's stored mesh settings mesh ``packing`` as this sweep's do."""
-        raw = rec.get("mesh_params")
-        if raw is None or raw == "":  # settings not stored (older records): the name decides
-            return True
-        stored = _stored_mesh_params(raw)
-        if stored is None:  # stored, but not valid settings now: not known to be alike
-            return False
-        mine = self.resolution
-        mine = RESOLUTIONS[mine] if isinstance(mine, str) else mine
-        return stored.for_packing(packing) == mine.for_packing(packing)
+        return _meshed_alike(rec, packing, self.resolution)
 
     def _task(self, case: GridCase) -> tuple:
         return (
@@ -950,6 +952,18 @@ def _with_defaults(mesh_params):
     return mesh_params if mp is None else dataclasses.asdict(mp)
 
 
+def _meshed_alike(rec: dict, packing: str, resolution: str | MeshParams) -> bool:
+    """Whether a record's stored mesh settings mesh ``packing`` as ``resolution`` does now."""
+    raw = rec.get("mesh_params")
+    if raw is None or raw == "":  # settings not stored (older records): the name decides
+        return True
+    stored = _stored_mesh_params(raw)
+    if stored is None:  # stored, but not valid settings now: not known to be alike
+        return False
+    mine = RESOLUTIONS[resolution] if isinstance(resolution, str) else resolution
+    return stored.for_packing(packing) == mine.for_packing(packing)
+
+
 def _stored_mesh_params(mesh_params) -> MeshParams | None:
     """Stored mesh settings (dict or JSON text) as :class:`MeshParams`; None if not valid.
 
@@ -1005,7 +1019,7 @@ def relabel_resolutions(out_dir: str | os.PathLike) -> dict[str, int]:
     with sweep_lock(out_dir):
         good, bad = scan_records(out_dir)
         counts["invalid"] = len(bad)
-        # failed records store no mesh settings: they take the folder's name
+        # records without mesh settings (failed before 2026-12-21) take the folder's name
         # (per packing: a resolution refined for one packing keeps the others' records)
         names = {
             cid: _name_of(rec["mesh_params"], rec.get("packing"), rec.get("resolution"))

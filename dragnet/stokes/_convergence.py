@@ -113,14 +113,18 @@ class ConvergenceStudy:
     safety_factor: float = float("nan")
 
 
+#: Largest refinement ratio between two levels.
+R_MAX = 100.0
+
+
 def _ratio_pair(r) -> tuple[float, float]:
     if isinstance(r, numbers.Real):
         r1 = r2 = float(r)
     else:
         r1, r2 = (float(v) for v in r)
     for v in (r1, r2):
-        if not (math.isfinite(v) and v > 1):
-            raise ValueError(f"refinement ratio {v!r} must be finite and > 1")
+        if not (math.isfinite(v) and 1 < v <= R_MAX):  # r^p for |p| <= 60 stays finite
+            raise ValueError(f"refinement ratio {v!r} must be finite and in (1, {R_MAX:g}]")
     return r1, r2
 
 
@@ -187,14 +191,26 @@ def richardson(
         True when the order used is not ``p`` itself.
     """
     r1, r2 = _ratio_pair(r)
-    fb = float(fallback_order)
-    if not (math.isfinite(fb) and fb > 0):
-        raise ValueError(f"fallback_order={fallback_order!r} must be finite and > 0")
+    fb = _check_fallback(fallback_order)
     lo, hi = (float(v) for v in order_range)
     if not (0 < lo <= hi):
         raise ValueError(f"order_range={order_range!r} must satisfy 0 < low <= high")
+    _check_finite(f_coarse, f_mid, f_fine)
     p, pe, _, f_inf = _extrapolate(f_coarse, f_mid, f_fine, r1, r2, fb, lo, hi)
     return p, f_inf, not (pe == p)
+
+
+def _check_fallback(fallback_order) -> float:
+    fb = float(fallback_order)
+    if not (math.isfinite(fb) and fb > 0):
+        raise ValueError(f"fallback_order={fb!r} must be finite and > 0")
+    return fb
+
+
+def _check_finite(*values) -> None:
+    bad = [float(v) for v in values if not math.isfinite(float(v))]
+    if bad:
+        raise ValueError(f"the levels' values must be finite, got {bad[0]!r}")
 
 
 def _extrapolate(f1, f2, f3, r1, r2, fb, lo, hi):
@@ -226,9 +242,11 @@ def analyse_levels(
     c = [int(x.n_cells) for x in lv[-3:]]
     if not (0 < c[0] < c[1] < c[2]):
         raise ValueError(f"the last three levels must be finer and finer, got cells {c}")
-    r1, r2 = (c[1] / c[0]) ** (1 / 3), (c[2] / c[1]) ** (1 / 3)
+    r1, r2 = _ratio_pair(((c[1] / c[0]) ** (1 / 3), (c[2] / c[1]) ** (1 / 3)))
     f1, f2, f3 = (float(x.drag) for x in lv[-3:])
-    p, pe, behaviour, f_inf = _extrapolate(f1, f2, f3, r1, r2, float(fallback_order), *ORDER_RANGE)
+    _check_finite(f1, f2, f3)
+    fb = _check_fallback(fallback_order)
+    p, pe, behaviour, f_inf = _extrapolate(f1, f2, f3, r1, r2, fb, *ORDER_RANGE)
     assumed = not (pe == p)
     fs = SAFETY_ASSUMED if assumed else SAFETY_OBSERVED
     out = []

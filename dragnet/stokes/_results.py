@@ -18,6 +18,11 @@ def mirror_label(mirror) -> str:
     return "".join(a for a, on in zip("xz", mirror, strict=True) if on) or "none"
 
 
+#: Loosest relative tolerance of the iterative solver: a solution is refused when its true
+#: relative residual exceeds max(1e-6, 100 × rtol), so up to here that limit stays 1e-6.
+RTOL_MAX = 1e-8
+
+
 @dataclass(frozen=True)
 class StokesParams:
     """Physical and solver settings of a Stokes solve.
@@ -33,9 +38,9 @@ class StokesParams:
     dp : float
         Pressure drop across the cell [Pa] (mean gradient ``dp / L`` in periodic mode).
     p_out : float
-        Outlet pressure [Pa] (cell mode; the inlet is at ``p_out + dp``). The forces on whole
-        spheres (the small one included) do not depend on it; a piece cut by the inlet or
-        outlet plane feels p_out on its open section too. The balance errors are datum-free
+        Outlet pressure [Pa] (cell mode only; the inlet is at ``p_out + dp``). The forces on
+        whole spheres (the small one included) do not depend on it; a piece cut by the inlet
+        or outlet plane feels p_out on its open section too. The balance errors are datum-free
         (the force p_out (A_in − A_out) of a uniform pressure on the meshed sections is
         removed).
     solver : {"auto", "iterative", "direct"}
@@ -105,14 +110,20 @@ class StokesParams:
         if not (math.isfinite(mu) and mu > 0):
             raise ValueError(f"mu={mu!r} must be a finite viscosity > 0 Pa·s")
         rtol = real("rtol")
-        # rtol >= 1 would stop GMRES at iteration 0 with x = 0, "converged"
-        if not (0 < rtol < 1):
-            raise ValueError(f"rtol={rtol!r} must be in (0, 1)")
+        # a looser rtol would loosen the refusal limit max(1e-6, 100 rtol) with it and let an
+        # iterate far from converged through (rtol >= 1 stops GMRES at x = 0, "converged")
+        if not (0 < rtol <= RTOL_MAX):
+            raise ValueError(f"rtol={rtol!r} must be in (0, {RTOL_MAX:g}]")
         for name in ("dp", "p_out"):
             if not math.isfinite(real(name)):
                 raise ValueError(f"{name}={getattr(self, name)!r} must be finite (Pa)")
         if not isinstance(self.symmetry, bool):
             raise ValueError(f"symmetry={self.symmetry!r} must be True or False")
+        if self.mode == "periodic" and self.p_out != 0.0:
+            raise ValueError(
+                f"p_out={self.p_out!r} has no meaning in mode='periodic' (the pressure is the "
+                "periodic fluctuation); leave it at 0"
+            )
         if self.symmetry and self.mode == "periodic":
             raise ValueError("symmetry=True needs mode='cell' (periodic mode solves the cell)")
         for name, low in (("max_it", 1), ("direct_max_dofs", 0), ("out_of_core_dofs", 0)):
@@ -124,7 +135,7 @@ class StokesParams:
 
 @dataclass(frozen=True)
 class SphereForce:
-    """Hydrodynamic force on one physical sphere (all its pieces).
+    """Hydrodynamic force on one sphere of the cell (its part inside the cell, all pieces).
 
     Attributes
     ----------
@@ -135,9 +146,9 @@ class SphereForce:
     F_surface : tuple of float
         Force [N] by the raw surface integral of σ·n, incl. the cut correction (diagnostic).
     cut_correction : float
-        y-force [N] added to both forces: in ``cell`` mode that of the face pressure on the
-        sections cut by the inlet/outlet planes (SPEC §2; see :mod:`dragnet.stokes._solver`);
-        in ``periodic`` mode the mean-gradient force ΔP/L × the sphere's volume in the cell.
+        y-force [N] added to both forces: in ``cell`` mode ΔP/2 × the sections cut by the
+        inlet/outlet planes (SPEC §2; see :mod:`dragnet.stokes._solver`); in ``periodic``
+        mode the mean-gradient force ΔP/L × the sphere's volume in the cell.
     fraction : float
         Fraction of the sphere inside the cell.
     """
