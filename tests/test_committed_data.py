@@ -32,7 +32,18 @@ def _rows(name):
     return read_dataset_csv(path)
 
 
-@pytest.mark.parametrize("name", ["table51.csv", "random_holdout.csv", "random_select.csv"])
+@pytest.mark.parametrize(
+    "name",
+    [
+        "table51.csv",
+        "random_holdout.csv",
+        "random_select.csv",
+        # the first production setting's sets, kept for comparison
+        "v1/table51.csv",
+        "v1/random_holdout.csv",
+        "v1/random_select.csv",
+    ],
+)
 def test_committed_dataset_rows(name):
     if name == "random_select.csv" and not (DATA / name).is_file():
         pytest.skip(f"data/{name} is not committed yet")
@@ -178,9 +189,9 @@ def test_the_recomputed_records_use_the_current_production_setting():
 @pytest.mark.xfail(
     strict=True,
     reason="unmet target of the Stokes issue: the surface-integral balance of the committed "
-    "(production-v1) solves is 0.7-1.5 % (production: SC and BCC 0.64-1.14 %, FCC 0.23 %), "
-    "converging ~O(h) with the skeleton mesh (README, benchmarks/results/surface_balance.txt); "
-    "the variational forces balance to <= 4.1e-5",
+    "(production) solves is SC 0.58-1.14 %, BCC 0.64-0.78 %, FCC 0.22-0.24 %, converging "
+    "~O(h) with the skeleton mesh (README, benchmarks/results/surface_balance.txt); the "
+    "variational forces balance to <= 3.6e-5",
 )
 def test_surface_integral_balance_meets_the_half_percent_target():
     worst = max(r["balance_error"] for r in _rows("table51.csv") + _rows("random_holdout.csv"))
