@@ -2,7 +2,7 @@
 
     .venv/bin/python benchmarks/bench_ann_train.py [--n 2712] [--max-epochs 1000]
 
-The real dataset is still being generated; this checks that the Levenberg-Marquardt trainer
+On synthetic data (not the committed dataset), this checks that the Levenberg-Marquardt trainer
 reaches the study's accuracy (R2 >= 0.999, RMSE ~4e-5, median relative error <= 2 %) and the
 time budget (<= 5 min) on data of the same size, inputs and target range (1e-5 .. 0.1). The
 synthetic target is a smooth function of the size ratio and the offsets.

@@ -1,10 +1,10 @@
-"""How the recomputed drags differ from the committed ones, per packing.
+"""How the recomputed drags differ from those of another resolution, per packing.
 
     .venv/bin/python benchmarks/compare_resolutions.py [--pairs NEW=OLD ...] [--json]
 
 Each pair matches the ``ok`` records of a sweep folder (``NEW``, read record by record, so a
 sweep under way needs no consolidation) with the rows of a consolidated CSV (``OLD``) by
-``case_id``. Printed per pair and packing: how many cases matched (of those in ``NEW``), the
+``case_id``. Printed per pair and packing: how many cases matched (of the rows of ``OLD``), the
 median and the 5–95 % range of ``fem_drag_new / fem_drag_old − 1``, and the surface-integral and
 variational balance errors of the new records. The defaults compare the recompute at
 ``production`` (``data/sweeps/*-v2``, consolidated into ``data/*.csv``) with the

@@ -85,8 +85,8 @@ print(ev.table())
 
 # %% [markdown]
 # The study's headline is that the network beats both coarse-grid weightings. On the test
-# split it must at least beat CGM-V (asserted). Whether it beats CGM-S depends on how much of
-# Table 5.1 the committed dataset covers yet: the verdict is printed, not assumed.
+# split it must at least beat CGM-V (asserted). Whether it beats CGM-S, on the test split and
+# off the grid, is printed, not assumed.
 
 # %%
 m = ev.sets["test"].metrics

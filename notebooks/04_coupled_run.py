@@ -65,8 +65,8 @@ fig.tight_layout()
 fig.savefig(figure_dir() / "suffusion_eroded_mass.png", dpi=120)
 
 # %% [markdown]
-# A caveat on the "network" curve. The shipped model is trained on the part of Table 5.1
-# computed so far, and it saw one fine per unit cell. A box in this column holds about 90
+# A caveat on the "network" curve. The shipped model is trained on the Table 5.1 grid, and
+# it saw one fine per unit cell. A box in this column holds about 90
 # fines, so its porosity and CGM shares lie outside that training range. `predict_drag` then
 # falls back (policy `"cgm_s"`) to the CGM-S share of each fine's own box. That is a local,
 # per-particle weighting, not the per-cell CGM-S law of the "cgm_s" curve. The network law

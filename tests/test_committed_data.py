@@ -168,8 +168,8 @@ def test_the_mesh_of_a_committed_record_is_reproduced(folder, case_id):
 
 
 def test_the_recomputed_records_use_the_current_production_setting():
-    # the recompute at the new production setting (data/sweeps/*-v2, resumable, partial until
-    # it completes): every record ok, one setting, the one "production" names now
+    # the recompute at the new production setting (data/sweeps/*-v2, complete, consolidated
+    # into data/*.csv): every record ok, one setting, the one "production" names now
     from dragnet.dataset import scan_records
 
     folders = sorted((DATA / "sweeps").glob("*-v2"))
@@ -191,7 +191,7 @@ def test_the_recomputed_records_use_the_current_production_setting():
     reason="unmet target of the Stokes issue: the surface-integral balance of the committed "
     "(production) solves is SC 0.58-1.14 %, BCC 0.64-0.78 %, FCC 0.22-0.24 %, converging "
     "~O(h) with the skeleton mesh (README, benchmarks/results/surface_balance.txt); the "
-    "variational forces balance to <= 3.6e-5",
+    "variational forces balance to <= 3.5e-5",
 )
 def test_surface_integral_balance_meets_the_half_percent_target():
     worst = max(r["balance_error"] for r in _rows("table51.csv") + _rows("random_holdout.csv"))
@@ -211,7 +211,8 @@ def test_cells_related_by_the_x_z_swap_feel_the_same_forces():
     # with the placement (a precision check: a bias shared by all cells cancels). Bounds: twice
     # the worst estimated error per pair and the median one over the pairs (drags); Fx of one
     # is Fz of the other within 5 % of |F| (transverse forces have no error estimate; the
-    # recompute reaches 3.5 %, benchmarks/swap_pairs.py), which a wrong reflection or sign
+    # BCC and FCC pairs reach 0.9 %, near-stagnant SC pairs more, within the floor;
+    # benchmarks/swap_pairs.py), which a wrong reflection or sign
     # convention would exceed many times over.
     from dragnet.dataset import swap_pairs
 

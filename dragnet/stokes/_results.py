@@ -50,11 +50,11 @@ class StokesParams:
         symmetric-indefinite LDL^T (half the work of LU on this symmetric saddle-point system);
         ``auto``: direct up to ``direct_max_dofs`` unknowns. Measured on one core
         (``benchmarks/bench_iterative.py``, 114k-265k unknowns): the iterative solver takes
-        2-3.3 times MUMPS's CPU time (142-217 iterations at ``production``) and half its
+        2-3.3 times MUMPS's CPU time (142-217 iterations at ``production-v1``) and half its
         memory. Periodic mode always runs the iterative solver (a direct solve of its nest
         system with a null space is not supported; ``direct`` there logs a warning).
     rtol : float
-        Relative residual tolerance of the iterative solver, in (0, 1) (the default gives the
+        Relative residual tolerance of the iterative solver, in (0, 1e-8] (the default gives the
         small sphere's drag within ~4e-9 relative of the direct solver's). Any solution whose
         true relative residual exceeds max(1e-6, 100 rtol) is refused.
     max_it : int
