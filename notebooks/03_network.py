@@ -49,20 +49,30 @@ print(f"table51.csv: {data.y.size} rows; holdout: {extra['holdout'].y.size if ex
 
 # %%
 seed = meta["params"]["random_state"]
-same_rows = data.case_ids_sha256 == meta["data"]["case_ids_sha256"]
 tm = train_from_csv(
     DATA / "table51.csv",
     seed=seed,
     max_epochs=meta["params"]["max_epochs"],
     target_transform=meta["params"]["target_transform"],
 )
-if same_rows:
+# the rows training used (the log target leaves out the non-positive drags)
+same_rows = tm.data.case_ids_sha256 == meta["data"]["case_ids_sha256"]
+# the same weights are promised on the same numpy build only (its BLAS sums in its own order)
+same_build = meta["versions"].get("numpy") == np.__version__
+if same_rows and same_build:
     for (wa, ba), (wb, bb) in zip(tm.model.layers, model.layers, strict=True):
         np.testing.assert_allclose(wa, wb, rtol=1e-9, atol=1e-12)
         np.testing.assert_allclose(ba, bb, rtol=1e-9, atol=1e-12)
     print("retrained weights equal the shipped ones")
+elif same_rows:
+    worst = max(
+        float(np.max(np.abs(wa - wb)) / np.max(np.abs(wb)))
+        for (wa, _), (wb, _) in zip(tm.model.layers, model.layers, strict=True)
+    )
+    built = meta["versions"].get("numpy")
+    print(f"numpy {np.__version__}, not {built}: the weights differ by {worst:.1e} (relative)")
 else:
-    print("the dataset grew since the shipped model was trained: retrain it")
+    print("the dataset changed since the shipped model was trained: retrain it")
 h = tm.estimator.history_
 plot_training_curve(h.as_dict(), tm.estimator.best_epoch_, figure_dir() / "training_curve.png")
 print(f"best epoch {tm.estimator.best_epoch_} of {int(h.epoch[-1])}")
