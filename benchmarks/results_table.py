@@ -46,7 +46,7 @@ def main(argv=None) -> int:
         "--model", type=Path, default=None, help="a model file (default: the shipped model)"
     )
     args = ap.parse_args(argv)
-    model = load_model(args.model) if args.model else load_model()
+    model = load_model(args.model)  # None: the shipped model
     data = read_training_csv(args.data, features=model.feature_names)
     extra = {}
     if args.holdout.is_file():

@@ -14,7 +14,7 @@ from dragnet.unitcells import RESOLUTIONS
 
 from ._record import atomic_write_bytes, record_settings
 from ._schema import COLUMNS, SCHEMA
-from ._sweep import MANIFEST_NAME, _meshed_alike, _stored_mesh_params, scan_records
+from ._sweep import MANIFEST_NAME, _recompute_reason, _stored_mesh_params, scan_records
 
 __all__ = ["consolidate", "Consolidation", "read_dataset_csv"]
 
@@ -93,31 +93,26 @@ def _add_faxen(rows: list[dict]) -> None:
 
 
 def _stale_reason(rec: dict, manifest: dict | None) -> str | None:
-    """Why a sweep of the folder would recompute ``rec`` (as ``Sweep`` decides), else None."""
+    """Why a sweep of the folder would recompute ``rec`` (``Sweep``'s rule), else None."""
+    settings = dp_mu = None
     if manifest is not None:
-        want = record_settings(manifest)
-        if record_settings(rec) != want:
-            return f"settings {record_settings(rec)} differ from the folder's {want}"
         from dragnet.stokes._results import StokesParams  # light: no dolfinx
 
+        settings = record_settings(manifest)
         try:
-            want_sp = StokesParams(mode=want["mode"], **(manifest.get("stokes") or {}))
+            sp = StokesParams(mode=settings["mode"], **(manifest.get("stokes") or {}))
+            dp_mu = {"dp": sp.dp, "mu": sp.mu}
         except (TypeError, ValueError):  # not settings a sweep could run: nothing to compare
-            want_sp = None
-        for k in ("dp", "mu"):
-            w = getattr(want_sp, k, None)
-            if w is not None and rec.get(k) is not None and rec[k] != w:
-                return f"{k}={rec[k]!r}, the folder's sweep uses {w!r}"
-    name, packing = rec.get("resolution"), rec.get("packing")
+            pass
+    name = rec.get("resolution")
     if isinstance(name, str) and name in RESOLUTIONS:
-        resolution = RESOLUTIONS[name]
+        resolution = name
     elif manifest is not None:  # custom settings: the folder's
         resolution = _stored_mesh_params(manifest.get("mesh_params"))
     else:
-        return None
-    if resolution is not None and packing and not _meshed_alike(rec, packing, resolution):
-        return f"meshed otherwise than resolution {name!r} now meshes {packing}"
-    return None
+        resolution = None
+    why = _recompute_reason(rec, settings, dp_mu, resolution)
+    return None if why is None else why[1]
 
 
 def _read_manifest(out_dir: Path) -> dict | None:

@@ -512,6 +512,7 @@ class Sweep:
             )
         params = StokesParams(mode=mode, **self.stokes_kw)
         self._dp_mu = {"dp": params.dp, "mu": params.mu}  # stored in every record
+        self._skeleton_planes: dict = {}  # (packing, L, radius) -> mirror planes (_planes_of)
         if params.dp == 0:
             raise ValueError(
                 "stokes_kw dp=0.0: the datasets store drags divided by ΔP·L², so dp must be "
@@ -614,35 +615,11 @@ class Sweep:
             if not quiet:
                 log.warning("record %s holds another placement", case.case_id)
             return "other_case", rec
-        if record_settings(rec) != mine:
+        why = _recompute_reason(rec, mine, self._dp_mu, self.resolution)
+        if why is not None:
             if not quiet:
-                log.warning(
-                    "record %s has other settings %s; recomputing",
-                    case.case_id,
-                    record_settings(rec),
-                )
-            return "other_settings", rec
-        stored = {k: rec.get(k) for k in ("dp", "mu")}
-        want = self._dp_mu
-        if any(v is not None and v != want[k] for k, v in stored.items()):
-            # the manifest says the same, but it may have been removed or rewritten
-            if not quiet:
-                log.warning(
-                    "record %s was solved with %s, this sweep uses %s; recomputing",
-                    case.case_id,
-                    stored,
-                    want,
-                )
-            return "other_settings", rec
-        if not self._meshed_alike(rec, case.packing):
-            # the resolution's name now means other settings for this packing
-            if not quiet:
-                log.warning(
-                    "record %s was meshed with other %r settings; recomputing",
-                    case.case_id,
-                    rec.get("resolution"),
-                )
-            return "meshed_otherwise", rec
+                log.warning("record %s: %s; recomputing", case.case_id, why[1])
+            return why[0], rec
         return ("ok" if rec.get("status") == "ok" else "failed"), rec
 
     def _classify(self, summary: SweepSummary) -> tuple[list[GridCase], list[float], set[str]]:
@@ -723,17 +700,13 @@ class Sweep:
         # the test of UnitCell.mirror_planes (a run's): the skeleton symmetric in the plane
         # (once per packing) and the small sphere centred on it, to the same tolerance
         params = case.params(clearance=self.clearance)
-        cache = self.__dict__.setdefault("_skeleton_planes", {})
+        cache = self._skeleton_planes
         key = (case.packing, params.L, params.skeleton_radius)
         if key not in cache:
             cache[key] = UnitCell(dataclasses.replace(params, small=None)).mirror_planes()
         c, half = params.small.center, params.L / 2
         on = [cache[key][i] and abs(c[a] - half) <= _TOL * params.L for i, a in ((0, 0), (1, 2))]
         return mirror_label(on)
-
-    def _meshed_alike(self, rec: dict, packing: str) -> bool:
-        """Whether a record's stored mesh settings mesh ``packing`` as this sweep's do."""
-        return _meshed_alike(rec, packing, self.resolution)
 
     def _task(self, case: GridCase) -> tuple:
         return (
@@ -950,6 +923,32 @@ def _with_defaults(mesh_params):
         return mesh_params
     mp = _stored_mesh_params(mesh_params)
     return mesh_params if mp is None else dataclasses.asdict(mp)
+
+
+def _recompute_reason(
+    rec: dict, settings: dict | None, dp_mu: dict | None, resolution: str | MeshParams | None
+) -> tuple[str, str] | None:
+    """Why a sweep would recompute a valid record of its case: ``(state, reason)``, else None.
+
+    ``state`` is ``other_settings`` (``settings``, as :func:`record_settings` gives them, or
+    ``dp_mu`` differ) or ``meshed_otherwise`` (``resolution`` meshes the record's packing
+    otherwise now); a ``None`` argument is not compared. One rule for runs, ``--status`` and
+    consolidation.
+    """
+    if settings is not None and record_settings(rec) != settings:
+        return (
+            "other_settings",
+            f"settings {record_settings(rec)} differ from the folder's {settings}",
+        )
+    stored = {k: rec.get(k) for k in ("dp", "mu")}
+    if dp_mu is not None and any(v is not None and v != dp_mu[k] for k, v in stored.items()):
+        # the manifest says the same, but it may have been removed or rewritten
+        return "other_settings", f"solved with {stored}, the sweep uses {dp_mu}"
+    packing = rec.get("packing")
+    if resolution is not None and packing and not _meshed_alike(rec, packing, resolution):
+        name = rec.get("resolution")
+        return "meshed_otherwise", f"meshed otherwise than resolution {name!r} now meshes {packing}"
+    return None
 
 
 def _meshed_alike(rec: dict, packing: str, resolution: str | MeshParams) -> bool:
