@@ -583,7 +583,7 @@ def test_targets_drag_info_and_logging(caplog):
     assert (info.n_small, info.n_large, info.n_particles) == (1, 1, len(r))
     with pytest.raises(dataclasses.FrozenInstanceError):
         info.n_small = 3
-    assert isinstance(info, DragInfo) and set(info.timings) >= {"features", "network", "large"}
+    assert isinstance(info, DragInfo) and set(info.timings) >= {"features", "network", "total"}
 
 
 def test_default_model_is_loaded_once(monkeypatch):
@@ -617,7 +617,7 @@ def test_default_model_is_loaded_once(monkeypatch):
         (dict(radii=np.ones(4) * 1e-3), r"radii must have shape \(N,\) = \(3,\)"),
         (dict(positions=np.zeros((3, 2))), r"positions must have shape \(N, 3\)"),
         (dict(pressure_gradient=np.zeros((4, 3))), r"pressure_gradient must have shape"),
-        (dict(pressure_gradient=(0, np.nan, 0)), r"pressure_gradient\[0, 1\]"),
+        (dict(pressure_gradient=(0, np.nan, 0)), r"pressure_gradient\[1\] = nan"),
         (dict(out_of_range="ignore"), "out_of_range"),
         (dict(box_size="HCP"), "box_size"),
         (dict(box_size=-1.0), "box_size"),
@@ -648,3 +648,21 @@ def test_import_does_not_pull_heavy_modules():
     )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert out.stdout.strip() == "[]", out.stdout + out.stderr
+
+
+def test_matrix_columns_are_the_named_features():
+    # matrix() computes only the requested columns; they must be those of features()
+    from dragnet.dem_hook._features import _FEATURES
+
+    rng = np.random.default_rng(3)
+    x = rng.uniform(0.0, 0.02, (300, 3))
+    r = np.where(np.arange(300) < 40, 2.5e-3, rng.uniform(2e-4, 6e-4, 300))
+    bv = bounding_volumes(x, r, (0.3, -1.0, 0.2))
+    feats = bv.features()
+    assert set(feats) == set(_FEATURES)
+    names = list(feats)[::-1]
+    X = bv.matrix(names)
+    for k, nm in enumerate(names):
+        np.testing.assert_array_equal(X[:, k], feats[nm])
+    with pytest.raises(ValueError, match="cannot be computed"):
+        bv.matrix(["cgm_v", "tortuosity"])

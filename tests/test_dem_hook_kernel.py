@@ -426,3 +426,32 @@ def test_thread_count_validation(monkeypatch):
             predict_drag(x, r, (0, -1.0, 0), threads=bad)
         with pytest.raises(ValueError, match="threads="):
             bounding_volumes(x, r, threads=bad)
+
+
+@needs_cc
+def test_vector_clones_compute_the_same_values_as_scalar_code(tmp_path):
+    # the edge and corner pieces run in loops with AVX2 / AVX-512 clones picked at load time;
+    # a build without clones (scalar code everywhere) must give the same sums bit for bit, so
+    # that results do not depend on the CPU. Dense equal fines: all piece kinds and pairs.
+    cc = _ckernel._compiler()
+    scalar = tmp_path / "scalar.so"
+    cmd = [*cc, *_ckernel.CFLAGS, "-DDN_NO_CLONES", "-o", str(scalar), str(_ckernel.SOURCE)]
+    subprocess.run([*cmd, *_ckernel.LIBS], check=True, capture_output=True)
+    lib_s = _ckernel._bind(scalar)
+    lib_v = _ckernel._bind(_ckernel.build())
+    rng = np.random.default_rng(11)
+    for equal in (False, True):
+        n = 4000
+        x = rng.uniform(0.0, 1.0, (n, 3))
+        r = np.full(n, 0.02) if equal else rng.uniform(0.003, 0.04, n)
+        r[:200] = 0.07
+        large = np.zeros(n, dtype=bool)
+        large[:200] = True
+        idx = np.arange(n)
+        half = np.where(large, 0.07, rng.choice([0.05, 0.08], n))
+        if equal:
+            half[200:] = 0.05
+        a = _ckernel.box_sums(lib_s, x, r, large, idx, half, 1)
+        b = _ckernel.box_sums(lib_v, x, r, large, idx, half, 1)
+        np.testing.assert_array_equal(a, b)
+        assert np.all(a[1] > 0)

@@ -60,6 +60,9 @@ log = logging.getLogger(__name__)
 FORMAT = "dragnet.ann.DragModel"
 #: Version of the file layout; :meth:`DragModel.load` reads this version only.
 FORMAT_VERSION = 1
+#: Rows per pass of :meth:`DragModel.predict`: the layers' temporaries stay in cache (1.6x
+#: faster at 5e4 rows than one pass); each row's result does not depend on the chunking.
+_PREDICT_CHUNK = 8192
 #: Names of the split codes 0, 1, 2 of the ``split`` array.
 SPLIT_NAMES = ("train", "val", "test")
 #: Keys of the per-epoch history.
@@ -185,7 +188,10 @@ class DragModel:
         (a single row of shape ``(n_features,)`` is accepted). Rows with NaN give NaN.
         """
         X = self._as_inputs(X)
-        out = forward(self.layers, self.activations, self.input_map.apply(X))[:, 0]
+        out = np.empty(len(X))
+        for s in range(0, len(X), _PREDICT_CHUNK):
+            xs = self.input_map.apply(X[s : s + _PREDICT_CHUNK])
+            out[s : s + _PREDICT_CHUNK] = forward(self.layers, self.activations, xs)[:, 0]
         return inverse_transform_target(self.target_transform, self.target_map.inverse(out))
 
     def in_range(self, X, rtol: float = 0.0) -> np.ndarray:

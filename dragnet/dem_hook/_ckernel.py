@@ -44,9 +44,15 @@ __all__ = [
 log = logging.getLogger(__name__)
 
 SOURCE = Path(__file__).with_name("_kernel.c")
-#: No -march=native: the library must give the same results on every x86-64 / arm64 machine;
-#: -ffp-contract=off: no fused multiply-adds (clang contracts by default).
-CFLAGS = ("-O3", "-fPIC", "-shared", "-std=c99", "-ffp-contract=off", "-pthread")
+#: No -march=native: the library must give the same results on every x86-64 / arm64 machine
+#: (the vectorised loops carry AVX2 / AVX-512 clones chosen at load time, which compute the same
+#: values); -ffp-contract=off: no fused multiply-adds (clang contracts by default);
+#: -fno-math-errno, -fno-trapping-math: sqrt and selects vectorise (no errno, no FP traps, which
+#: nothing reads); none of them changes a value.
+CFLAGS = (
+    *("-O3", "-fPIC", "-shared", "-std=c99", "-ffp-contract=off"),
+    *("-fno-math-errno", "-fno-trapping-math", "-pthread"),
+)
 LIBS = ("-lm",)
 _ABI = 2
 _MODES = ("auto", "c", "numpy")

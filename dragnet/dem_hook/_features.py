@@ -180,17 +180,28 @@ class BoundingVolumes:
 
     def matrix(self, names=FEATURE_NAMES) -> np.ndarray:
         """Inputs as an ``(M, len(names))`` array, columns in the order of ``names``."""
-        feats = self.features()
-        missing = [n for n in names if n not in feats]
+        missing = [n for n in names if n not in _FEATURES]
         if missing:
             raise ValueError(
                 f"model feature(s) {missing} cannot be computed from bounding volumes; "
-                f"available: {sorted(feats)}"
+                f"available: {sorted(_FEATURES)}"
             )
         out = np.empty((len(self), len(names)))
+        off = None
         for k, n in enumerate(names):
-            out[:, k] = feats[n]
+            if n in _OFFSETS:  # the offsets share one rescaling
+                if off is None:
+                    off = self.scaled_offset
+                col = off[:, _OFFSETS[n]]
+                out[:, k] = np.abs(col) if n.startswith("abs_") else col
+            else:
+                out[:, k] = getattr(self, n)
         return out
+
+
+#: Names of :meth:`BoundingVolumes.features` (offsets: their column of ``scaled_offset``).
+_OFFSETS = {"dx": 0, "dy": 1, "dz": 2, "abs_dx": 0, "abs_dy": 1, "abs_dz": 2}
+_FEATURES = ("cgm_v", "cgm_s", "d_over_D", "porosity", "porosity_skeleton", *_OFFSETS)
 
 
 # --------------------------------------------------------------------------- inputs
@@ -540,7 +551,9 @@ def _box_sums(x, r, large, centre, side, R, single: bool, threads=None):
 def _frames(flow_direction, n: int, index: np.ndarray):
     u = np.asarray(flow_direction, dtype=np.float64)
     if u.shape == (3,):
-        u = np.broadcast_to(u, (len(index), 3))
+        if not np.all(np.isfinite(u)):
+            raise ValueError("flow_direction must be finite")
+        return np.broadcast_to(flow_frame(u), (len(index), 3, 3)), True
     elif u.shape == (n, 3):
         u = u[index]
     else:
@@ -555,12 +568,8 @@ def _frames(flow_direction, n: int, index: np.ndarray):
     return R, bool(np.all(np.abs(R - R[:1]) <= 1e-14))
 
 
-def _boxes(x, r, large, idx, flow_direction, box_size, length_scale, nearest=True, threads=None):
-    """Validated-input core of :func:`bounding_volumes` (and of ``predict_drag``)."""
-    if threads is not None:
-        from ._ckernel import threads as _threads
-
-        _threads(threads)  # a bad value fails whichever path runs (C kernel or numpy)
+def _prepare(x, r, large, idx, flow_direction, box_size, nearest=True, threads=None):
+    """Frames, nearest large particles and box sides of the boxes centred on ``idx``."""
     n = len(x)
     R, single = _frames(flow_direction, n, idx)
     if nearest:
@@ -571,11 +580,21 @@ def _boxes(x, r, large, idx, flow_direction, box_size, length_scale, nearest=Tru
     safe = np.maximum(near, 0)
     ref_d = np.where(has, 2.0 * r[safe], 2.0 * r[idx])
     side = box_sides(box_size, n, idx, ref_d)
-    sums = _box_sums(x, r, large, idx, side, R[0] if single and len(R) else R, single, threads)
-    off = np.full((len(idx), 3), np.nan)
-    if np.any(has):
-        diff = x[idx[has]] - x[near[has]]
-        off[has] = diff @ R[0].T if single else np.einsum("pab,pb->pa", R[has], diff)
+    return R, single, near, side
+
+
+def _finish(x, r, idx, R, single, near, side, sums, length_scale) -> BoundingVolumes:
+    has = near >= 0
+    safe = np.maximum(near, 0)
+    if single and len(idx) and has.all():  # the common case: no masks, no copies
+        off = x[idx] - x[near]
+        if not np.array_equal(R[0], np.eye(3)):
+            off = off @ R[0].T
+    else:
+        off = np.full((len(idx), 3), np.nan)
+        if np.any(has):
+            diff = x[idx[has]] - x[near[has]]
+            off[has] = diff @ R[0].T if single else np.einsum("pab,pb->pa", R[has], diff)
     return BoundingVolumes(
         index=idx,
         box_size=side,
@@ -589,6 +608,45 @@ def _boxes(x, r, large, idx, flow_direction, box_size, length_scale, nearest=Tru
         d_over_D=np.where(has, r[idx] / r[safe], np.nan),
         rotation=R,
         length_scale=length_scale,
+    )
+
+
+def _check_threads(threads) -> None:
+    if threads is not None:
+        from ._ckernel import threads as _threads
+
+        _threads(threads)  # a bad value fails whichever path runs (C kernel or numpy)
+
+
+def _boxes(x, r, large, idx, flow_direction, box_size, length_scale, nearest=True, threads=None):
+    """Validated-input core of :func:`bounding_volumes`."""
+    _check_threads(threads)
+    R, single, near, side = _prepare(x, r, large, idx, flow_direction, box_size, nearest, threads)
+    sums = _box_sums(x, r, large, idx, side, R[0] if single and len(R) else R, single, threads)
+    return _finish(x, r, idx, R, single, near, side, sums, length_scale)
+
+
+def _boxes_pair(x, r, large, si, li, flow_direction, box_size, length_scale, threads=None):
+    """Boxes of the particles ``si`` (with their nearest large particle) and ``li`` (without).
+
+    With one flow frame for all the boxes, the box sums of both sets come from one pass over
+    the assembly (one cell grid per group, neighbouring boxes of both sets visited together).
+    """
+    _check_threads(threads)
+    a = _prepare(x, r, large, si, flow_direction, box_size, True, threads)
+    b = _prepare(x, r, large, li, flow_direction, box_size, False, threads)
+    (Ra, sa, _, side_a), (Rb, sb, _, side_b) = a, b
+    one = sa and sb and (not len(Ra) or not len(Rb) or np.array_equal(Ra[0], Rb[0]))
+    if one and len(si) and len(li):
+        both = np.concatenate([si, li])
+        sums = _box_sums(x, r, large, both, np.concatenate([side_a, side_b]), Ra[0], True, threads)
+        sums_a, sums_b = sums[:, : len(si)], sums[:, len(si) :]
+    else:
+        sums_a = _box_sums(x, r, large, si, side_a, Ra[0] if sa and len(Ra) else Ra, sa, threads)
+        sums_b = _box_sums(x, r, large, li, side_b, Rb[0] if sb and len(Rb) else Rb, sb, threads)
+    return (
+        _finish(x, r, si, *a, sums_a, length_scale),
+        _finish(x, r, li, *b, sums_b, length_scale),
     )
 
 

@@ -208,89 +208,244 @@ static void cut_unit(const double lo[3], const double hi[3], double *vol, double
 
 static inline double cap_vol(double x) { return PI / 12.0 * (1.0 - x) * (1.0 - x) * (2.0 + x); }
 
-/* _geometry._cut_centred_unit for one ball centre (ax, ay, az) >= 0 in [-hh, hh]^3, hh >= 1 */
-static void cut_centred_unit(double ax, double ay, double az, double hh, double *vol,
-                             double *area)
+/* ------------------------------------------------------------------ batched closed forms */
+/* The cut spheres of a run of cubes are planned one by one (the cap and constant terms of
+ * cut_centred_unit, in its order) and their edge and corner pieces are evaluated together, in
+ * loops the compiler vectorises: branch-free twins of atan2_pos, edge_unit and corner_unit with
+ * the same operations, hence the same values bit for bit (IEEE +, -, *, /, sqrt are exact per
+ * lane; -ffp-contract=off forbids fused multiply-adds). On x86-64 with GCC the two loops carry
+ * AVX-512 and AVX2 clones picked at load time; the results do not depend on which one runs. */
+#if defined(__GNUC__) && !defined(__clang__) && defined(__x86_64__) && !defined(DN_NO_CLONES)
+#define DN_CLONES __attribute__((target_clones("avx512f", "avx2", "default")))
+#else
+#define DN_CLONES
+#endif
+
+/* atan2_pos without branches (same value on every input, -0.0 included) */
+static inline double atan2_v(double y, double x)
 {
-    double t[3] = {hh - ax, hh - ay, hh - az};
-    int out[3], unc[3];
-    double th[3];
-    int n_out = 0;
-    for (int k = 0; k < 3; ++k) {
-        out[k] = t[k] < 0.0;
-        unc[k] = t[k] >= 1.0;
-        double u = fabs(t[k]);
-        u = u > TINY ? u : TINY;
-        th[k] = u < 1.0 ? u : 1.0;
-        n_out += out[k];
-    }
-    int odd = n_out & 1, none_out = n_out == 0;
-    double v = none_out ? 4.0 / 3.0 * PI : 0.0;
-    double s = none_out ? 4.0 * PI : 0.0;
-    for (int k = 0; k < 3; ++k) {
-        if (unc[k] || !(none_out || (n_out == 1 && out[k])))
-            continue;
-        double w = none_out ? -4.0 : 4.0;
-        v += w * cap_vol(th[k]);
-        s += w * HALF_PI * (1.0 - th[k]);
-    }
-    static const int pk[3][3] = {{0, 1, 2}, {0, 2, 1}, {1, 2, 0}};
-    for (int p = 0; p < 3; ++p) {
-        int k = pk[p][0], m = pk[p][1], rest = pk[p][2];
-        if (unc[k] || unc[m] || out[rest])
-            continue;
-        double ev, ea, w = odd ? -2.0 : 2.0;
-        edge_unit(th[k], th[m], &ev, &ea);
-        v += w * ev;
-        s += w * ea;
-    }
-    if (!unc[0] && !unc[1] && !unc[2]
-        && th[0] * th[0] + th[1] * th[1] + th[2] * th[2] < 1.0) {
-        double cv, ca, w = odd ? 1.0 : -1.0;
-        corner_unit(th[0], th[1], th[2], &cv, &ca);
-        v += w * cv;
-        s += w * ca;
-    }
-    *vol = v;
-    *area = s;
+    double ay = fabs(y);
+    int swap = ay > x;
+    double n = swap ? x : ay, d = swap ? ay : x;
+    int red = !(n <= 0.66 * d);
+    double num = red ? n - d : n, den = red ? n + d : d;
+    int ok = d > 0.0;
+    double t = atan_red(num / (ok ? den : 1.0));
+    double r = red ? PIO4_HI + (t + PIO4_LO) : t;
+    r = swap ? (PIO2_HI - r) + PIO2_LO : r;
+    r = ok ? r : 0.0;
+    return y < 0.0 ? -r : r;
 }
 
-/* sphere of radius r (1 / r = inv, r^2, r^3) at offsets (ax, ay, az) >= 0 from the centre of
- * the cube [-h, h]^3, cut by its surface: as the cut branch of _features._box_sums */
-static void cut_sphere(double ax, double ay, double az, double inv, double r2, double r3,
-                       double h, double *vol, double *area)
+/* edge_unit for n pairs with 1 - a^2 - b^2 > 0 */
+DN_CLONES static void edge_batch(int n, const double *restrict A, const double *restrict B,
+                                 double *restrict V, double *restrict S)
 {
-    double hu = h * inv;
-    double v, s;
-    if (hu >= 1.0) {
-        double u0 = ax * inv, u1 = ay * inv, u2 = az * inv;
-        double t0 = hu - u0, t1 = hu - u1, t2 = hu - u2;
-        int n_cut = (t0 < 1.0) + (t1 < 1.0) + (t2 < 1.0);
-        if (n_cut == 1) { /* one face: the same terms as cut_centred_unit, |T| = 1 only */
-            double t = t0 < 1.0 ? t0 : (t1 < 1.0 ? t1 : t2);
-            double x = fabs(t);
-            x = x > TINY ? x : TINY;
-            if (t < 0.0) {
-                v = 4.0 * cap_vol(x);
-                s = 4.0 * HALF_PI * (1.0 - x);
-            } else {
-                v = 4.0 / 3.0 * PI + -4.0 * cap_vol(x);
-                s = 4.0 * PI + -4.0 * HALF_PI * (1.0 - x);
-            }
-        } else {
-            cut_centred_unit(u0, u1, u2, hu, &v, &s);
-        }
-    } else {
-        double lo[3], hi[3];
-        double u[3] = {ax * inv, ay * inv, az * inv};
-        for (int k = 0; k < 3; ++k) {
-            lo[k] = -hu - u[k];
-            hi[k] = hu - u[k];
-        }
-        cut_unit(lo, hi, &v, &s);
+    for (int i = 0; i < n; ++i) {
+        double a = A[i], b = B[i];
+        double t = 1.0 - a * a - b * b;
+        double zm = sqrt(t);
+        double t_zb = atan2_v(zm, b);
+        double t_za = atan2_v(zm, a);
+        double s = atan2_v(zm, a * b) - a * t_zb - b * t_za;
+        double fa = 0.5 * (1.0 - a * a) * t_zb - 0.5 * b * zm;
+        double fb = 0.5 * (1.0 - b * b) * t_za - 0.5 * a * zm;
+        V[i] = (s - a * fa - b * fb) / 3.0;
+        S[i] = s;
     }
-    *vol = v * r3;
-    *area = s * r2;
+}
+
+/* corner_unit for n triples */
+DN_CLONES static void corner_batch(int n, const double *restrict A, const double *restrict B,
+                                   const double *restrict C, double *restrict V,
+                                   double *restrict S)
+{
+    for (int i = 0; i < n; ++i) {
+        double a = A[i], b = B[i], c = C[i];
+        double a2 = a * a, b2 = b * b, c2 = c * c;
+        double t;
+        t = 1.0 - a2 - b2;
+        double zm = sqrt(t > 0.0 ? t : 0.0);
+        t = 1.0 - a2 - c2;
+        double sac = sqrt(t > 0.0 ? t : 0.0);
+        t = 1.0 - b2 - c2;
+        double sbc = sqrt(t > 0.0 ? t : 0.0);
+        double phi_a = atan2_v(sac * zm - c * b, sac * b + c * zm);
+        double phi_b = atan2_v(sbc * zm - c * a, sbc * a + c * zm);
+        double phi_c = atan2_v(sbc * sac - b * a, sbc * a + b * sac);
+        double s = atan2_v(zm, a * b) + atan2_v(sac, a * c) + atan2_v(sbc, b * c) - PI
+                   - a * phi_a - b * phi_b - c * phi_c;
+        double fa = 0.5 * (1.0 - a2) * phi_a - 0.5 * (b * zm + c * sac) + b * c;
+        double fb = 0.5 * (1.0 - b2) * phi_b - 0.5 * (a * zm + c * sbc) + a * c;
+        double fc = 0.5 * (1.0 - c2) * phi_c - 0.5 * (a * sac + b * sbc) + a * b;
+        V[i] = (s - a * fa - b * fb - c * fc) / 3.0;
+        S[i] = s;
+    }
+}
+
+#define DN_BATCH 256
+#define DN_ZERO (3 * DN_BATCH) /* a piece slot that stays zero: the missing pieces */
+/* cut spheres of a run of cubes waiting for their parts; out (5, m) receives them */
+typedef struct {
+    int n;
+    /* per cut: offsets from the cube centre (>= 0), 1 / r, r^2, r^3, cube half-side */
+    double ax[DN_BATCH], ay[DN_BATCH], az[DN_BATCH], inv[DN_BATCH];
+    double r2[DN_BATCH], r3[DN_BATCH], h[DN_BATCH];
+    int64_t q[DN_BATCH], q2[DN_BATCH]; /* cube, and the pair-symmetry partner cube or -1 */
+    unsigned char lg[DN_BATCH];        /* sphere of the large group (skeleton volume) */
+    /* plan: unit-ball volume and area of the caps and constants, thresholds, which pieces */
+    double bv[DN_BATCH], bs[DN_BATCH], th0[DN_BATCH], th1[DN_BATCH], th2[DN_BATCH];
+    double ew[DN_BATCH], cw[DN_BATCH];
+    int flags[DN_BATCH]; /* bits 0-2: edge pieces (0, 1), (0, 2), (1, 2); 3: corner; 4: wide */
+    int es0[DN_BATCH], es1[DN_BATCH], es2[DN_BATCH], cs[DN_BATCH]; /* their slots */
+    double ea[3 * DN_BATCH + 1], eb[3 * DN_BATCH + 1], ev[3 * DN_BATCH + 1], es[3 * DN_BATCH + 1];
+    double xa[DN_BATCH + 1], xb[DN_BATCH + 1], xc[DN_BATCH + 1];
+    double xv[3 * DN_BATCH + 1], xs[3 * DN_BATCH + 1];
+} batch_t;
+
+/* the cap and constant terms of the inclusion-exclusion of a ball centred at (u0, u1, u2) >= 0
+ * in the cube [-hu, hu]^3, hu >= 1 (_geometry._cut_centred_unit; one face cut included), and
+ * which edge and corner pieces it needs, for cuts [0, n); branch-free, vectorised */
+DN_CLONES static void plan_batch(batch_t *restrict B, int n)
+{
+    for (int k = 0; k < n; ++k) {
+        double inv = B->inv[k];
+        double hu = B->h[k] * inv;
+        double t0 = hu - B->ax[k] * inv, t1 = hu - B->ay[k] * inv, t2 = hu - B->az[k] * inv;
+        int o0 = t0 < 0.0, o1 = t1 < 0.0, o2 = t2 < 0.0;
+        int c0 = t0 >= 1.0, c1 = t1 >= 1.0, c2 = t2 >= 1.0; /* uncut */
+        double u;
+        u = fabs(t0);
+        u = u > TINY ? u : TINY;
+        double h0 = u < 1.0 ? u : 1.0;
+        u = fabs(t1);
+        u = u > TINY ? u : TINY;
+        double h1 = u < 1.0 ? u : 1.0;
+        u = fabs(t2);
+        u = u > TINY ? u : TINY;
+        double h2 = u < 1.0 ? u : 1.0;
+        int n_out = o0 + o1 + o2;
+        int odd = n_out & 1, none = n_out == 0;
+        double v = none ? 4.0 / 3.0 * PI : 0.0;
+        double s = none ? 4.0 * PI : 0.0;
+        double w = none ? -4.0 : 4.0;
+        /* a cap where the face is cut and the ball's centre is inside (all), or outside it
+         * alone; a term not added is a no-op of the scalar sum (v is never -0.0) */
+        int one = n_out == 1;
+        int k0 = !c0 & (none | (one & o0));
+        int k1 = !c1 & (none | (one & o1));
+        int k2 = !c2 & (none | (one & o2));
+        v += k0 ? w * cap_vol(h0) : 0.0;
+        s += k0 ? w * HALF_PI * (1.0 - h0) : 0.0;
+        v += k1 ? w * cap_vol(h1) : 0.0;
+        s += k1 ? w * HALF_PI * (1.0 - h1) : 0.0;
+        v += k2 ? w * cap_vol(h2) : 0.0;
+        s += k2 ? w * HALF_PI * (1.0 - h2) : 0.0;
+        /* edge pieces (0, 1), (0, 2), (1, 2): both faces cut, the third face not passed, and
+         * edge_unit nonzero (1 - a^2 - b^2 > 0); the corner: all cut, inside the ball */
+        int e01 = !c0 & !c1 & !o2 & (1.0 - h0 * h0 - h1 * h1 > 0.0);
+        int e02 = !c0 & !c2 & !o1 & (1.0 - h0 * h0 - h2 * h2 > 0.0);
+        int e12 = !c1 & !c2 & !o0 & (1.0 - h1 * h1 - h2 * h2 > 0.0);
+        int cn = !c0 & !c1 & !c2 & (h0 * h0 + h1 * h1 + h2 * h2 < 1.0);
+        B->bv[k] = v;
+        B->bs[k] = s;
+        B->th0[k] = h0;
+        B->th1[k] = h1;
+        B->th2[k] = h2;
+        B->ew[k] = odd ? -2.0 : 2.0;
+        B->cw[k] = odd ? 1.0 : -1.0;
+        B->flags[k] = e01 | (e02 << 1) | (e12 << 2) | (cn << 3) | ((hu < 1.0) << 4);
+    }
+}
+
+/* the parts of cuts [0, n): pieces into their slots (missing ones: the zero slot), in the
+ * order of the scalar sum (caps, edges (0, 1), (0, 2), (1, 2), corner) */
+DN_CLONES static void apply_batch(batch_t *restrict B, int n, double *restrict V,
+                                  double *restrict S)
+{
+    for (int k = 0; k < n; ++k) {
+        double ew = B->ew[k], cw = B->cw[k];
+        double v = B->bv[k], s = B->bs[k];
+        v += ew * B->ev[B->es0[k]];
+        s += ew * B->es[B->es0[k]];
+        v += ew * B->ev[B->es1[k]];
+        s += ew * B->es[B->es1[k]];
+        v += ew * B->ev[B->es2[k]];
+        s += ew * B->es[B->es2[k]];
+        v += cw * B->xv[B->cs[k]];
+        s += cw * B->xs[B->cs[k]];
+        V[k] = v * B->r3[k];
+        S[k] = s * B->r2[k];
+    }
+}
+
+/* evaluate the batch and add every cut into out (5, m); empties the batch */
+static void batch_flush(batch_t *B, double *out, int64_t m)
+{
+    int n = B->n;
+    if (n == 0)
+        return;
+    plan_batch(B, n);
+    /* the pieces each cut needs, compacted without branches */
+    int ne = 0, nc = 0;
+    for (int k = 0; k < n; ++k) {
+        int f = B->flags[k];
+        f = f & 16 ? 0 : f; /* a wide ball is done below, at once */
+        int e;
+        B->ea[ne] = B->th0[k];
+        B->eb[ne] = B->th1[k];
+        e = f & 1;
+        B->es0[k] = e ? ne : DN_ZERO;
+        ne += e;
+        B->ea[ne] = B->th0[k];
+        B->eb[ne] = B->th2[k];
+        e = (f >> 1) & 1;
+        B->es1[k] = e ? ne : DN_ZERO;
+        ne += e;
+        B->ea[ne] = B->th1[k];
+        B->eb[ne] = B->th2[k];
+        e = (f >> 2) & 1;
+        B->es2[k] = e ? ne : DN_ZERO;
+        ne += e;
+        B->xa[nc] = B->th0[k];
+        B->xb[nc] = B->th1[k];
+        B->xc[nc] = B->th2[k];
+        e = (f >> 3) & 1;
+        B->cs[k] = e ? nc : DN_ZERO;
+        nc += e;
+    }
+    edge_batch(ne, B->ea, B->eb, B->ev, B->es);
+    corner_batch(nc, B->xa, B->xb, B->xc, B->xv, B->xs);
+    B->ev[DN_ZERO] = B->es[DN_ZERO] = 0.0;
+    B->xv[DN_ZERO] = B->xs[DN_ZERO] = 0.0;
+    double V[DN_BATCH], S[DN_BATCH];
+    apply_batch(B, n, V, S);
+    for (int k = 0; k < n; ++k) {
+        if (B->flags[k] & 16) { /* a ball wider than the cube (rare): the general form */
+            double lo[3], hi[3], v, s, inv = B->inv[k], hu = B->h[k] * inv;
+            double uu[3] = {B->ax[k] * inv, B->ay[k] * inv, B->az[k] * inv};
+            for (int i = 0; i < 3; ++i) {
+                lo[i] = -hu - uu[i];
+                hi[i] = hu - uu[i];
+            }
+            cut_unit(lo, hi, &v, &s);
+            V[k] = v * B->r3[k];
+            S[k] = s * B->r2[k];
+        }
+        double cv = V[k], ca = S[k];
+        int64_t q = B->q[k], q2 = B->q2[k];
+        out[q] += cv;
+        out[m + q] += ca;
+        if (B->lg[k])
+            out[2 * m + q] += cv;
+        if (q2 >= 0) {
+            out[q2] += cv;
+            out[m + q2] += ca;
+            if (B->lg[k])
+                out[2 * m + q2] += cv;
+        }
+    }
+    B->n = 0;
 }
 
 /* a sphere centred in its cube (_geometry._volume_area with c = 0, lo = -h, hi = h) */
@@ -514,12 +669,15 @@ typedef struct {
     double rc;            /* radius of the cube's centre sphere */
     int same_group;       /* that sphere belongs to the grid's group */
     int group_large;
+    batch_t *batch;       /* cut spheres waiting for their pieces (added into out) */
 } pairs_t;
 
+/* the queued cut spheres of cube P->q into the batch (pair symmetry: a pair is planned once,
+ * by the cube visited first, for both cubes) */
 static void flush_cuts(const grid_t *g, const int64_t *queue, int nq, double cx, double cy,
-                       double cz, double h, const pairs_t *P, double *vol, double *area)
+                       double cz, double h, const pairs_t *P)
 {
-    double v = *vol, s = *area;
+    batch_t *B = P->batch;
     for (int k = 0; k < nq; ++k) {
         int64_t j = queue[k];
         int64_t q2 = -1;
@@ -530,23 +688,24 @@ static void flush_cuts(const grid_t *g, const int64_t *queue, int nq, double cx,
             if (q2 >= 0 && P->rank[j] < P->qrank)
                 continue; /* added when the cube of j was visited */
         }
-        double cv, ca;
-        cut_sphere(fabs(g->px[j] - cx), fabs(g->py[j] - cy), fabs(g->pz[j] - cz), g->pinv[j],
-                   g->pr2[j], g->pr3[j], h, &cv, &ca);
-        v += cv;
-        s += ca;
-        if (q2 >= 0) {
-            P->out[q2] += cv;
-            P->out[P->m + q2] += ca;
-            if (P->group_large)
-                P->out[2 * P->m + q2] += cv;
-        }
+        if (B->n == DN_BATCH)
+            batch_flush(B, P->out, P->m);
+        int b = B->n++;
+        B->ax[b] = fabs(g->px[j] - cx);
+        B->ay[b] = fabs(g->py[j] - cy);
+        B->az[b] = fabs(g->pz[j] - cz);
+        B->inv[b] = g->pinv[j];
+        B->r2[b] = g->pr2[j];
+        B->r3[b] = g->pr3[j];
+        B->h[b] = h;
+        B->q[b] = P->q;
+        B->q2[b] = q2;
+        B->lg[b] = (unsigned char)P->group_large;
     }
-    *vol = v;
-    *area = s;
 }
 
-/* sums over the spheres of g in the cube of half-side h centred at c */
+/* sums over the spheres of g wholly inside the cube of half-side h centred at c; the cut ones
+ * go to the batch P->batch */
 static void grid_query(const grid_t *g, const double c[3], double h, const pairs_t *P,
                        double *vol, double *area)
 {
@@ -620,14 +779,14 @@ static void grid_query(const grid_t *g, const double c[3], double h, const pairs
                     queue[nq] = j;
                     nq += !in && d < rj;
                     if (nq == QUEUE) {
-                        flush_cuts(g, queue, nq, cx, cy, cz, h, P, &v, &s);
+                        flush_cuts(g, queue, nq, cx, cy, cz, h, P);
                         nq = 0;
                     }
                 }
             }
         }
     }
-    flush_cuts(g, queue, nq, cx, cy, cz, h, P, &v, &s);
+    flush_cuts(g, queue, nq, cx, cy, cz, h, P);
     *vol = v + iv;
     *area = s + is;
 }
@@ -659,6 +818,7 @@ typedef struct {
     const box_job_t *job;
     int64_t t0, t1; /* run of the visiting order */
     double *out;    /* (3, m) at least: solid volume, area, skeleton volume */
+    batch_t *batch; /* the run's cut spheres waiting for their pieces */
 } box_run_t;
 
 static void *box_run(void *arg)
@@ -670,6 +830,8 @@ static void *box_run(void *arg)
     pairs_t P;
     P.out = out;
     P.m = m;
+    P.batch = R->batch;
+    P.batch->n = 0;
     for (int64_t t = R->t0; t < R->t1; ++t) {
         int64_t q = J->visit[t];
         const double *c = J->y + 3 * J->centre[q];
@@ -690,6 +852,7 @@ static void *box_run(void *arg)
                 out[2 * m + q] += v;
         }
     }
+    batch_flush(P.batch, out, m);
     return NULL;
 }
 
@@ -698,22 +861,29 @@ static int run_box_job(const box_job_t *job, double *out, int nthreads)
 {
     int64_t m = job->m;
     int T = n_threads_for(nthreads, m);
+    batch_t *batches = malloc((size_t)T * sizeof(batch_t));
+    if (!batches)
+        return -1;
     if (T == 1) {
-        box_run_t R = {job, 0, m, out};
+        box_run_t R = {job, 0, m, out, batches};
         box_run(&R);
+        free(batches);
         return 0;
     }
     box_run_t runs[64];
     pthread_t tid[64];
     int started[64];
     double *buf = calloc((size_t)T * 3 * (size_t)m, sizeof(double));
-    if (!buf)
+    if (!buf) {
+        free(batches);
         return -1;
+    }
     for (int t = 0; t < T; ++t) {
         runs[t].job = job;
         runs[t].t0 = m * t / T;
         runs[t].t1 = m * (t + 1) / T;
         runs[t].out = buf + (size_t)t * 3 * (size_t)m;
+        runs[t].batch = batches + t;
         started[t] = 0;
     }
     for (int t = 1; t < T; ++t)
@@ -731,6 +901,7 @@ static int run_box_job(const box_job_t *job, double *out, int nthreads)
             out[q] += b[q];
     }
     free(buf);
+    free(batches);
     return 0;
 }
 

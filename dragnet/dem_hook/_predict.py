@@ -14,7 +14,7 @@ from functools import lru_cache
 
 import numpy as np
 
-from ._features import _boxes, _positions_radii, small_mask
+from ._features import _boxes_pair, _positions_radii, small_mask
 
 __all__ = ["OUT_OF_RANGE_POLICIES", "DragInfo", "default_model", "predict_drag"]
 
@@ -49,8 +49,8 @@ class DragInfo:
     box_size : tuple of float
         Smallest and largest box side used [m] (NaN without boxes).
     timings : dict of str to float
-        Wall-clock seconds: ``features`` (small boxes), ``large`` (large boxes), ``network``,
-        ``total``.
+        Wall-clock seconds: ``features`` (the boxes of small and large particles, one pass, and
+        the network's inputs), ``network`` (range checks and the network), ``total``.
     """
 
     policy: str
@@ -75,19 +75,17 @@ def default_model():
 
 def _gradient(pressure_gradient, n: int) -> np.ndarray:
     g = np.asarray(pressure_gradient, dtype=np.float64)
-    if g.shape == (3,):
-        g = np.broadcast_to(g, (n, 3))
-    elif g.shape != (n, 3):
+    if g.shape != (3,) and g.shape != (n, 3):
         raise ValueError(
             f"pressure_gradient must have shape (3,) or (N, 3) = ({n}, 3) in Pa/m, "
             f"got shape {g.shape}"
         )
     bad = ~np.isfinite(g)
     if np.any(bad):
-        i, k = np.argwhere(bad)[0]
+        where = tuple(int(v) for v in np.argwhere(bad)[0])
         raise ValueError(
-            f"pressure_gradient[{i}, {k}] = {float(g[i, k])!r} is not finite; "
-            "it must be finite Pa/m"
+            f"pressure_gradient[{', '.join(map(str, where))}] = {float(g[where])!r} is not "
+            "finite; it must be finite Pa/m"
         )
     return g
 
@@ -233,30 +231,41 @@ def predict_drag(
     if model is None:
         model = default_model()
     names, in_lo, in_hi, length_scale = _check_model(model)
-    gnorm = np.linalg.norm(g, axis=1)
-    flow = -g  # fluid flows down the gradient and drags the particles with it
-    unit = flow / np.where(gnorm > 0, gnorm, 1.0)[:, None] + 0.0  # + 0.0: no -0.0
-    zero = gnorm == 0
-    if zero.any() and not zero.all():
-        # a particle without gradient gets no force whatever its box: give its box the frame of
-        # a driven particle, so that one flow direction for all the driven ones still means one
-        # frame for all boxes (the fast path; e.g. fines that left a seepage column)
-        flow = np.where(zero[:, None], flow[int(np.argmin(zero))], flow)
+    if g.ndim == 1:  # one gradient for all: scalars and one direction, no (N, 3) temporaries
+        gn = float(np.linalg.norm(g))
+        gnorm = np.full(n, gn)
+        zero = np.full(n, gn == 0.0)
+        flow = -g  # fluid flows down the gradient and drags the particles with it
+        unit = flow / (gn if gn > 0 else 1.0) + 0.0  # + 0.0: no -0.0
+    else:
+        gnorm = np.linalg.norm(g, axis=1)
+        flow = -g
+        unit = flow / np.where(gnorm > 0, gnorm, 1.0)[:, None] + 0.0
+        zero = gnorm == 0
+        if zero.any() and not zero.all():
+            # a particle without gradient gets no force whatever its box: give its box the frame
+            # of a driven particle, so that one flow direction for all the driven ones still
+            # means one frame for all boxes (the fast path; e.g. fines that left a column)
+            flow = np.where(zero[:, None], flow[int(np.argmin(zero))], flow)
     forces = np.zeros((n, 3))
     timings = {}
 
-    # ---------------------------------------------------------------- small particles
+    # ------------------------------------------------ bounding volumes (small and large boxes)
     t1 = time.perf_counter()
     want = _targets(targets, n)
     si = np.flatnonzero(is_small & want)
-    bv = _boxes(x, r, large, si, flow, box_size, length_scale, threads=threads)
+    li = np.flatnonzero(large & want)
+    bv, bl = _boxes_pair(x, r, large, si, li, flow, box_size, length_scale, threads=threads)
     has, side = bv.nearest >= 0, bv.box_size
     X = bv.matrix(names)
     timings["features"] = time.perf_counter() - t1
 
+    # ---------------------------------------------------------------- small particles
+    t2 = time.perf_counter()
     pad = tol * (in_hi - in_lo)
-    finite = np.isfinite(X)
-    bad = (~finite | (X < in_lo - pad) | (X > in_hi + pad)) & has[:, None]
+    # a NaN input fails both comparisons: out of range
+    bad = ~((X >= in_lo - pad) & (X <= in_hi + pad))
+    bad &= has[:, None]
     per_feature = {nm: int(c) for nm, c in zip(names, bad.sum(axis=0), strict=True)}
     row_bad = bad.any(axis=1) | ~has  # no large particle: d/D and offsets undefined
     # a particle without gradient gets no force whatever its inputs: nothing to refuse
@@ -275,40 +284,39 @@ def predict_drag(
             f"{ {k: v for k, v in per_feature.items() if v} }"
         )
     if out_of_range == "clip":
-        use_net = has & np.all(finite, axis=1)
-        X = np.clip(X, in_lo, in_hi)
+        use_net = has & np.all(np.isfinite(X), axis=1)
+        np.maximum(X, in_lo, out=X)  # = np.clip (NaN stays NaN), in place
+        np.minimum(X, in_hi, out=X)
     else:
         use_net = ~row_bad
-    t2 = time.perf_counter()
     fallback = ~use_net & ~zero[si]  # particles without gradient get no force: nothing to check
     _check_surface(bv, si[fallback], r, rows=fallback)
     with np.errstate(divide="ignore", invalid="ignore"):  # rows without surface use the net
         f_small = np.array(bv.cgm_s, dtype=np.float64)  # CGM-S fallback
-    if np.any(use_net):
-        pred = np.asarray(model.predict(X[use_net]), dtype=np.float64).reshape(-1)
-        if pred.shape != (int(use_net.sum()),):
+    n_net = int(use_net.sum())
+    if n_net:
+        pred = np.asarray(model.predict(X if n_net == len(X) else X[use_net]), dtype=np.float64)
+        pred = pred.reshape(-1)
+        if pred.shape != (n_net,):
             raise ValueError(f"model.predict returned shape {pred.shape}, expected (N,)")
         if not np.all(np.isfinite(pred)):
             i = int(si[use_net][np.flatnonzero(~np.isfinite(pred))[0]])
             raise ValueError(f"model.predict returned a non-finite drag (first: particle {i})")
         f_small[use_net] = pred
     timings["network"] = time.perf_counter() - t2
-    forces[si] = (f_small * gnorm[si] * side**3)[:, None] * unit[si]
+    forces[si] = (f_small * gnorm[si] * side**3)[:, None] * (unit if g.ndim == 1 else unit[si])
 
     # ---------------------------------------------------------------- large particles
-    t3 = time.perf_counter()
-    li = np.flatnonzero(large & want)
-    bl = _boxes(x, r, large, li, flow, box_size, length_scale, nearest=False, threads=threads)
-    side_l = bl.box_size
     # CGM-S of the own box: the part of the own surface inside it over all surface inside it
     # (the whole sphere for the packing-name boxes, which hold their centre sphere)
+    side_l = bl.box_size
     _check_surface(bl, li, r)
-    forces[li] = (bl.cgm_s * gnorm[li] * side_l**3)[:, None] * unit[li]
-    timings["large"] = time.perf_counter() - t3
+    forces[li] = (bl.cgm_s * gnorm[li] * side_l**3)[:, None] * (unit if g.ndim == 1 else unit[li])
     if not np.all(np.isfinite(forces)):
         i = int(np.flatnonzero(~np.all(np.isfinite(forces), axis=1))[0])
+        gi = g if g.ndim == 1 else g[i]
         raise ValueError(
-            f"non-finite drag on particle {i} (pressure gradient {g[i].tolist()} Pa/m, radius "
+            f"non-finite drag on particle {i} (pressure gradient {gi.tolist()} Pa/m, radius "
             f"{float(r[i])!r} m)"
         )
     timings["total"] = time.perf_counter() - t0
@@ -322,7 +330,7 @@ def predict_drag(
         n_out_of_range=int(row_bad.sum()),
         out_of_range=per_feature,
         n_no_large=int((~has).sum()),
-        n_network=int(use_net.sum()),
+        n_network=n_net,
         box_size=(float(sides.min()), float(sides.max())) if len(sides) else (math.nan, math.nan),
         timings=timings,
     )
