@@ -332,9 +332,9 @@ DN_CLONES static void plan_batch(batch_t *restrict B, int n)
         /* a cap where the face is cut and the ball's centre is inside (all), or outside it
          * alone; a term not added is a no-op of the scalar sum (v is never -0.0) */
         int one = n_out == 1;
-        int k0 = !c0 & (none | (one & o0));
-        int k1 = !c1 & (none | (one & o1));
-        int k2 = !c2 & (none | (one & o2));
+        int k0 = (!c0) & (none | (one & o0));
+        int k1 = (!c1) & (none | (one & o1));
+        int k2 = (!c2) & (none | (one & o2));
         v += k0 ? w * cap_vol(h0) : 0.0;
         s += k0 ? w * HALF_PI * (1.0 - h0) : 0.0;
         v += k1 ? w * cap_vol(h1) : 0.0;
@@ -343,10 +343,10 @@ DN_CLONES static void plan_batch(batch_t *restrict B, int n)
         s += k2 ? w * HALF_PI * (1.0 - h2) : 0.0;
         /* edge pieces (0, 1), (0, 2), (1, 2): both faces cut, the third face not passed, and
          * edge_unit nonzero (1 - a^2 - b^2 > 0); the corner: all cut, inside the ball */
-        int e01 = !c0 & !c1 & !o2 & (1.0 - h0 * h0 - h1 * h1 > 0.0);
-        int e02 = !c0 & !c2 & !o1 & (1.0 - h0 * h0 - h2 * h2 > 0.0);
-        int e12 = !c1 & !c2 & !o0 & (1.0 - h1 * h1 - h2 * h2 > 0.0);
-        int cn = !c0 & !c1 & !c2 & (h0 * h0 + h1 * h1 + h2 * h2 < 1.0);
+        int e01 = (!c0) & (!c1) & (!o2) & (1.0 - h0 * h0 - h1 * h1 > 0.0);
+        int e02 = (!c0) & (!c2) & (!o1) & (1.0 - h0 * h0 - h2 * h2 > 0.0);
+        int e12 = (!c1) & (!c2) & (!o0) & (1.0 - h1 * h1 - h2 * h2 > 0.0);
+        int cn = (!c0) & (!c1) & (!c2) & (h0 * h0 + h1 * h1 + h2 * h2 < 1.0);
         B->bv[k] = v;
         B->bs[k] = s;
         B->th0[k] = h0;
@@ -476,6 +476,8 @@ typedef struct {
     int64_t *cstart;    /* (ncell + 1): first sorted sphere of each cell */
     double *px, *py, *pz, *pr, *pv, *pa; /* sorted spheres: position, radius, volume, area */
     double *pinv, *pr2, *pr3;            /* 1 / r, r^2, r^3 */
+    double *rec;  /* per sorted sphere one 64-byte line: x, y, z, r, volume, area, 1 / r, r^3 */
+    void *rec_mem;
     int64_t *pid;                        /* original index of each sorted sphere */
     double *sv_h, *sv_l, *sa_h, *sa_l;   /* (n + 1) prefix sums of pv, pa (double-double) */
 } grid_t;
@@ -486,6 +488,7 @@ static void grid_free(grid_t *g)
     free(g->px);
     free(g->sv_h);
     free(g->pid);
+    free(g->rec_mem);
     memset(g, 0, sizeof(*g));
 }
 
@@ -584,7 +587,8 @@ static int grid_build(grid_t *g, const double *y, const double *r, const int64_t
     g->px = malloc((size_t)(9 * n + 1) * sizeof(double));
     g->sv_h = malloc((size_t)(4 * (n + 1)) * sizeof(double));
     g->pid = malloc((size_t)(n > 0 ? n : 1) * sizeof(int64_t));
-    if (!g->cstart || !cid || !g->px || !g->sv_h || !g->pid) {
+    g->rec_mem = malloc((size_t)(8 * n + 8) * sizeof(double));
+    if (!g->cstart || !cid || !g->px || !g->sv_h || !g->pid || !g->rec_mem) {
         free(cid);
         grid_free(g);
         return -1;
@@ -597,6 +601,7 @@ static int grid_build(grid_t *g, const double *y, const double *r, const int64_t
     g->pinv = g->pa + n;
     g->pr2 = g->pinv + n;
     g->pr3 = g->pr2 + n;
+    g->rec = (double *)(((uintptr_t)g->rec_mem + 63) & ~(uintptr_t)63);
     g->sv_l = g->sv_h + (n + 1);
     g->sa_h = g->sv_l + (n + 1);
     g->sa_l = g->sa_h + (n + 1);
@@ -632,6 +637,15 @@ static int grid_build(grid_t *g, const double *y, const double *r, const int64_t
         g->pinv[s] = 1.0 / ri;
         g->pr2[s] = ri * ri;
         g->pr3[s] = ri * ri * ri;
+        double *rc = g->rec + 8 * s;
+        rc[0] = p[0];
+        rc[1] = p[1];
+        rc[2] = p[2];
+        rc[3] = ri;
+        rc[4] = g->pv[s];
+        rc[5] = g->pa[s];
+        rc[6] = g->pinv[s];
+        rc[7] = g->pr3[s];
     }
     free(fill);
     free(cid);
@@ -681,7 +695,8 @@ static void flush_cuts(const grid_t *g, const int64_t *queue, int nq, double cx,
     for (int k = 0; k < nq; ++k) {
         int64_t j = queue[k];
         int64_t q2 = -1;
-        if (P->box && P->same_group && g->pr[j] == P->rc) {
+        const double *rj = g->rec + 8 * j;
+        if (P->box && P->same_group && rj[3] == P->rc) {
             q2 = P->box[j];
             if (q2 >= 0 && (q2 == P->q || P->h[j] != h))
                 q2 = -1;
@@ -691,12 +706,12 @@ static void flush_cuts(const grid_t *g, const int64_t *queue, int nq, double cx,
         if (B->n == DN_BATCH)
             batch_flush(B, P->out, P->m);
         int b = B->n++;
-        B->ax[b] = fabs(g->px[j] - cx);
-        B->ay[b] = fabs(g->py[j] - cy);
-        B->az[b] = fabs(g->pz[j] - cz);
-        B->inv[b] = g->pinv[j];
-        B->r2[b] = g->pr2[j];
-        B->r3[b] = g->pr3[j];
+        B->ax[b] = fabs(rj[0] - cx);
+        B->ay[b] = fabs(rj[1] - cy);
+        B->az[b] = fabs(rj[2] - cz);
+        B->inv[b] = rj[6];
+        B->r2[b] = rj[3] * rj[3]; /* = pr2, computed the same way */
+        B->r3[b] = rj[7];
         B->h[b] = h;
         B->q[b] = P->q;
         B->q2[b] = q2;
@@ -743,7 +758,7 @@ static void grid_query(const grid_t *g, const double c[3], double h, const pairs
     if (inner && (a0[0] > a1[0] || a0[1] > a1[1] || a0[2] > a1[2]))
         inner = 0;
     const double cx = c[0], cy = c[1], cz = c[2];
-    const double *px = g->px, *py = g->py, *pz = g->pz, *pr = g->pr, *pv = g->pv, *pa = g->pa;
+    const double *rec = g->rec;
     int64_t queue[QUEUE];
     int nq = 0;
     for (int64_t ix = i0[0]; ix <= i1[0]; ++ix) {
@@ -769,13 +784,14 @@ static void grid_query(const grid_t *g, const double c[3], double h, const pairs
             for (int q = 0; q < nr; ++q) {
                 /* branch-free classification; the cut spheres are queued and done below */
                 for (int64_t j = ranges[q][0]; j < ranges[q][1]; ++j) {
-                    double ax = fabs(px[j] - cx), ay = fabs(py[j] - cy), az = fabs(pz[j] - cz);
+                    const double *pj = rec + 8 * j;
+                    double ax = fabs(pj[0] - cx), ay = fabs(pj[1] - cy), az = fabs(pj[2] - cz);
                     double m = ax > ay ? ax : ay;
                     m = m > az ? m : az;
-                    double d = m - h, rj = pr[j];
+                    double d = m - h, rj = pj[3];
                     int in = d <= -rj;
-                    v += in ? pv[j] : 0.0;
-                    s += in ? pa[j] : 0.0;
+                    v += in ? pj[4] : 0.0;
+                    s += in ? pj[5] : 0.0;
                     queue[nq] = j;
                     nq += !in && d < rj;
                     if (nq == QUEUE) {
