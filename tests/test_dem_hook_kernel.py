@@ -455,3 +455,43 @@ def test_vector_clones_compute_the_same_values_as_scalar_code(tmp_path):
         b = _ckernel.box_sums(lib_v, x, r, large, idx, half, 1)
         np.testing.assert_array_equal(a, b)
         assert np.all(a[1] > 0)
+
+
+@needs_cc
+def test_concurrent_calls_and_released_scratch_memory_give_the_same_sums(monkeypatch):
+    # the kernel keeps its scratch memory for the next call; a call that finds it in use
+    # (another Python thread) works in memory of its own: same results either way
+    monkeypatch.setenv("DRAGNET_KERNEL", "c")
+    lib = _ckernel.load()
+    rng = np.random.default_rng(5)
+    x = rng.uniform(0.0, 1.0, (5000, 3))
+    r = rng.uniform(0.005, 0.03, 5000)
+    r[:200] = 0.08
+    large = np.arange(5000) < 200
+    idx = np.arange(200, 5000)
+    half = np.full(len(idx), 0.08)
+    ref = _ckernel.box_sums(lib, x, r, large, idx, half, 1)
+    li = np.flatnonzero(large)
+    near = _ckernel.nearest_large(lib, x, r, li, idx, 1e-12, 1)
+    out = {}
+
+    def work(k):
+        out[k] = (
+            _ckernel.box_sums(lib, x, r, large, idx, half, 1),
+            _ckernel.nearest_large(lib, x, r, li, idx, 1e-12, 1),
+        )
+
+    ts = [threading.Thread(target=work, args=(k,)) for k in range(4)]
+    for t in ts:
+        t.start()
+    for t in ts:
+        t.join()
+    for a, b in out.values():
+        np.testing.assert_array_equal(a, ref)
+        np.testing.assert_array_equal(b, near)
+    _ckernel.release()
+    np.testing.assert_array_equal(_ckernel.box_sums(lib, x, r, large, idx, half, 1), ref)
+    # a larger call after a smaller one grows the kept memory
+    big = np.concatenate([idx, idx[:100] * 0 + np.arange(100)])
+    _ckernel.box_sums(lib, x, r, large, big, np.full(len(big), 0.08), 2)
+    np.testing.assert_array_equal(_ckernel.box_sums(lib, x, r, large, idx, half, 1), ref)

@@ -38,6 +38,7 @@ __all__ = [
     "library_path",
     "load",
     "nearest_large",
+    "release",
     "threads",
 ]
 
@@ -54,7 +55,7 @@ CFLAGS = (
     *("-fno-math-errno", "-fno-trapping-math", "-pthread"),
 )
 LIBS = ("-lm",)
-_ABI = 2
+_ABI = 3
 _MODES = ("auto", "c", "numpy")
 
 _lock = threading.Lock()
@@ -185,6 +186,8 @@ def _bind(path: Path):
     lib.dn_box_sums.argtypes = [
         *(ctypes.c_int64, f64, f64, u8, ctypes.c_int64, i64, f64, f64, ctypes.c_int)
     ]
+    lib.dn_release.restype = None
+    lib.dn_release.argtypes = []
     lib.dn_nearest_large.restype = ctypes.c_int
     lib.dn_nearest_large.argtypes = [
         *(ctypes.c_int64, f64, f64),
@@ -265,6 +268,18 @@ def box_sums(lib, y, r, large, centre, half, nthreads=None) -> np.ndarray:
     if rc != 0:
         raise MemoryError("dragnet C kernel: out of memory")
     return out
+
+
+def release() -> None:
+    """Free the scratch memory the kernel keeps between calls (if it is loaded).
+
+    The kernel keeps the cell grids' memory of a call for the next one (as much as the largest
+    call so far needed: ~200 bytes per sphere); the next call allocates it again.
+    """
+    with _lock:
+        lib = _state["lib"]
+    if lib is not None:
+        lib.dn_release()
 
 
 def nearest_large(lib, x, r, large_idx, query, tol: float, nthreads=None) -> np.ndarray:

@@ -41,7 +41,7 @@
 #include <stdlib.h>
 #include <string.h>
 
-#define DN_ABI 2
+#define DN_ABI 3
 /* fewer cubes than this per thread: not worth a thread */
 #define DN_MIN_PER_THREAD 512
 #define HALF_PI 1.57079632679489661923132169163975144
@@ -465,6 +465,110 @@ static void own_sphere(double r, double h, double *vol, double *area)
     *area = s * (r * r);
 }
 
+/* ------------------------------------------------------------------ scratch memory */
+/* The scratch memory of one call (cell grids, orders, thread buffers) comes from a bump
+ * allocator over blocks. The blocks of a call are kept for the next one: fresh pages cost a
+ * fault and a zeroing each, ~10 % of a call at 1e5 spheres. The kept memory (as much as the
+ * largest call so far needed) serves one call at a time: a call that finds it in use gets
+ * blocks of its own, freed when it returns. dn_release() frees it. */
+typedef struct chunk {
+    struct chunk *next;
+    size_t size, used;
+} chunk_t;
+
+typedef struct {
+    chunk_t *head;
+    int kept; /* holds the kept memory (and its lock) */
+} arena_t;
+
+static pthread_mutex_t kept_lock = PTHREAD_MUTEX_INITIALIZER;
+static chunk_t *kept_chunks = NULL;
+
+static void arena_open(arena_t *A)
+{
+    A->head = NULL;
+    A->kept = pthread_mutex_trylock(&kept_lock) == 0;
+    if (A->kept) {
+        A->head = kept_chunks;
+        kept_chunks = NULL;
+        for (chunk_t *c = A->head; c; c = c->next)
+            c->used = 0;
+    }
+}
+
+/* 64-byte aligned, uninitialised; NULL if memory ran out */
+static void *arena_alloc(arena_t *A, size_t bytes)
+{
+    bytes = (bytes + 63) & ~(size_t)63;
+    for (chunk_t *c = A->head; c; c = c->next)
+        if (c->size - c->used >= bytes) {
+            char *base = (char *)(((uintptr_t)(c + 1) + 63) & ~(uintptr_t)63);
+            void *p = base + c->used;
+            c->used += bytes;
+            return p;
+        }
+    size_t size = bytes > ((size_t)1 << 20) ? bytes : ((size_t)1 << 20);
+    if (A->head && size < 2 * A->head->size)
+        size = 2 * A->head->size;
+    chunk_t *c = malloc(sizeof(chunk_t) + 64 + size);
+    if (!c)
+        return NULL;
+    c->size = size;
+    c->used = 0;
+    c->next = A->head;
+    A->head = c;
+    return arena_alloc(A, bytes);
+}
+
+static void *arena_zalloc(arena_t *A, size_t bytes)
+{
+    void *p = arena_alloc(A, bytes);
+    if (p)
+        memset(p, 0, bytes);
+    return p;
+}
+
+static void free_chunks(chunk_t *c)
+{
+    while (c) {
+        chunk_t *next = c->next;
+        free(c);
+        c = next;
+    }
+}
+
+static void arena_close(arena_t *A)
+{
+    if (!A->kept) {
+        free_chunks(A->head);
+        return;
+    }
+    /* several blocks: keep one as large as all of them (touched once, on the next call) */
+    if (A->head && A->head->next) {
+        size_t total = 0;
+        for (chunk_t *c = A->head; c; c = c->next)
+            total += c->size;
+        free_chunks(A->head);
+        A->head = malloc(sizeof(chunk_t) + 64 + total);
+        if (A->head) {
+            A->head->next = NULL;
+            A->head->size = total;
+            A->head->used = 0;
+        }
+    }
+    kept_chunks = A->head;
+    pthread_mutex_unlock(&kept_lock);
+}
+
+/* free the kept scratch memory (the next call allocates it again) */
+void dn_release(void)
+{
+    pthread_mutex_lock(&kept_lock);
+    free_chunks(kept_chunks);
+    kept_chunks = NULL;
+    pthread_mutex_unlock(&kept_lock);
+}
+
 /* ------------------------------------------------------------------ cell grid */
 typedef struct {
     int64_t n;          /* spheres */
@@ -477,20 +581,10 @@ typedef struct {
     double *px, *py, *pz, *pr, *pv, *pa; /* sorted spheres: position, radius, volume, area */
     double *pinv, *pr2, *pr3;            /* 1 / r, r^2, r^3 */
     double *rec;  /* per sorted sphere one 64-byte line: x, y, z, r, volume, area, 1 / r, r^3 */
-    void *rec_mem;
     int64_t *pid;                        /* original index of each sorted sphere */
     double *sv_h, *sv_l, *sa_h, *sa_l;   /* (n + 1) prefix sums of pv, pa (double-double) */
 } grid_t;
 
-static void grid_free(grid_t *g)
-{
-    free(g->cstart);
-    free(g->px);
-    free(g->sv_h);
-    free(g->pid);
-    free(g->rec_mem);
-    memset(g, 0, sizeof(*g));
-}
 
 static inline int64_t cell_of(double v, double lo, double inv_w, int64_t nc)
 {
@@ -515,7 +609,7 @@ static double query_cost(double w, double hq, double rmax, double rho)
 
 /* bin spheres idx[0..n) of (y, r); hq: typical cube half-side; returns 0 or -1 (no memory) */
 static int grid_build(grid_t *g, const double *y, const double *r, const int64_t *idx, int64_t n,
-                      double hq)
+                      double hq, arena_t *A)
 {
     memset(g, 0, sizeof(*g));
     g->n = n;
@@ -582,17 +676,15 @@ static int grid_build(grid_t *g, const double *y, const double *r, const int64_t
         ncell *= g->nc[k];
     }
     g->margin = 1e-9 * best_w + 64.0 * DBL_EPSILON * (scale + best_w);
-    g->cstart = calloc((size_t)ncell + 1, sizeof(int64_t));
-    int64_t *cid = malloc((size_t)(n > 0 ? n : 1) * sizeof(int64_t));
-    g->px = malloc((size_t)(9 * n + 1) * sizeof(double));
-    g->sv_h = malloc((size_t)(4 * (n + 1)) * sizeof(double));
-    g->pid = malloc((size_t)(n > 0 ? n : 1) * sizeof(int64_t));
-    g->rec_mem = malloc((size_t)(8 * n + 8) * sizeof(double));
-    if (!g->cstart || !cid || !g->px || !g->sv_h || !g->pid || !g->rec_mem) {
-        free(cid);
-        grid_free(g);
+    g->cstart = arena_zalloc(A, ((size_t)ncell + 1) * sizeof(int64_t));
+    int64_t *cid = arena_alloc(A, (size_t)(n > 0 ? n : 1) * sizeof(int64_t));
+    g->px = arena_alloc(A, (size_t)(9 * n + 1) * sizeof(double));
+    g->sv_h = arena_alloc(A, (size_t)(4 * (n + 1)) * sizeof(double));
+    g->pid = arena_alloc(A, (size_t)(n > 0 ? n : 1) * sizeof(int64_t));
+    g->rec = arena_alloc(A, (size_t)(8 * n + 8) * sizeof(double));
+    int64_t *fill = arena_alloc(A, (size_t)ncell * sizeof(int64_t));
+    if (!g->cstart || !cid || !g->px || !g->sv_h || !g->pid || !g->rec || !fill)
         return -1;
-    }
     g->py = g->px + n;
     g->pz = g->py + n;
     g->pr = g->pz + n;
@@ -601,7 +693,6 @@ static int grid_build(grid_t *g, const double *y, const double *r, const int64_t
     g->pinv = g->pa + n;
     g->pr2 = g->pinv + n;
     g->pr3 = g->pr2 + n;
-    g->rec = (double *)(((uintptr_t)g->rec_mem + 63) & ~(uintptr_t)63);
     g->sv_l = g->sv_h + (n + 1);
     g->sa_h = g->sv_l + (n + 1);
     g->sa_l = g->sa_h + (n + 1);
@@ -616,12 +707,6 @@ static int grid_build(grid_t *g, const double *y, const double *r, const int64_t
     for (int64_t c = 0; c < ncell; ++c)
         g->cstart[c + 1] += g->cstart[c];
     /* stable counting sort; cid is reused as the fill pointer's target */
-    int64_t *fill = malloc((size_t)ncell * sizeof(int64_t));
-    if (!fill) {
-        free(cid);
-        grid_free(g);
-        return -1;
-    }
     memcpy(fill, g->cstart, (size_t)ncell * sizeof(int64_t));
     for (int64_t i = 0; i < n; ++i) {
         int64_t s = fill[cid[i]]++;
@@ -647,8 +732,6 @@ static int grid_build(grid_t *g, const double *y, const double *r, const int64_t
         rc[6] = g->pinv[s];
         rc[7] = g->pr3[s];
     }
-    free(fill);
-    free(cid);
     /* prefix sums in double-double (TwoSum): a difference of two keeps full precision */
     double vh = 0.0, vl = 0.0, ah = 0.0, al = 0.0;
     g->sv_h[0] = g->sv_l[0] = g->sa_h[0] = g->sa_l[0] = 0.0;
@@ -873,27 +956,24 @@ static void *box_run(void *arg)
 }
 
 /* the cube loop on nthreads threads; out (5, m) has its first 3 rows zero */
-static int run_box_job(const box_job_t *job, double *out, int nthreads)
+static int run_box_job(const box_job_t *job, double *out, int nthreads, arena_t *A)
 {
     int64_t m = job->m;
     int T = n_threads_for(nthreads, m);
-    batch_t *batches = malloc((size_t)T * sizeof(batch_t));
+    batch_t *batches = arena_alloc(A, (size_t)T * sizeof(batch_t));
     if (!batches)
         return -1;
     if (T == 1) {
         box_run_t R = {job, 0, m, out, batches};
         box_run(&R);
-        free(batches);
         return 0;
     }
     box_run_t runs[64];
     pthread_t tid[64];
     int started[64];
-    double *buf = calloc((size_t)T * 3 * (size_t)m, sizeof(double));
-    if (!buf) {
-        free(batches);
+    double *buf = arena_zalloc(A, (size_t)T * 3 * (size_t)m * sizeof(double));
+    if (!buf)
         return -1;
-    }
     for (int t = 0; t < T; ++t) {
         runs[t].job = job;
         runs[t].t0 = m * t / T;
@@ -916,8 +996,6 @@ static int run_box_job(const box_job_t *job, double *out, int nthreads)
         for (int64_t q = 0; q < 3 * m; ++q)
             out[q] += b[q];
     }
-    free(buf);
-    free(batches);
     return 0;
 }
 
@@ -936,9 +1014,13 @@ int dn_box_sums(int64_t n, const double *y, const double *r, const uint8_t *larg
         own_sphere(r[centre[q]], h[q], out + 3 * m + q, out + 4 * m + q);
     if (n == 0)
         return 0;
-    int64_t *idx = malloc((size_t)n * sizeof(int64_t));
-    if (!idx)
+    arena_t A;
+    arena_open(&A);
+    int64_t *idx = arena_alloc(&A, (size_t)n * sizeof(int64_t));
+    if (!idx) {
+        arena_close(&A);
         return -1;
+    }
     double hmean = 0.0;
     for (int64_t q = 0; q < m; ++q)
         hmean += h[q];
@@ -953,13 +1035,12 @@ int dn_box_sums(int64_t n, const double *y, const double *r, const uint8_t *larg
                 idx[k++] = i;
         if (k == 0)
             continue;
-        if (grid_build(&grids[ng], y, r, idx, k, hmean) != 0) {
+        if (grid_build(&grids[ng], y, r, idx, k, hmean, &A) != 0) {
             rc = -1;
             break;
         }
         is_large[ng++] = gl;
     }
-    free(idx);
     /* visit the cubes in the cell order of the finest grid: neighbours share memory */
     int64_t *visit = NULL, *cnt = NULL;
     if (rc == 0 && ng > 0) {
@@ -968,9 +1049,9 @@ int dn_box_sums(int64_t n, const double *y, const double *r, const uint8_t *larg
                            > g->nc[0] * g->nc[1] * g->nc[2])
             g = &grids[1];
         int64_t ncell = g->nc[0] * g->nc[1] * g->nc[2];
-        visit = malloc((size_t)m * sizeof(int64_t));
-        cnt = calloc((size_t)ncell + 1, sizeof(int64_t));
-        int64_t *key = malloc((size_t)m * sizeof(int64_t));
+        visit = arena_alloc(&A, (size_t)m * sizeof(int64_t));
+        cnt = arena_zalloc(&A, ((size_t)ncell + 1) * sizeof(int64_t));
+        int64_t *key = arena_alloc(&A, (size_t)m * sizeof(int64_t));
         if (!visit || !cnt || !key) {
             rc = -1;
         } else {
@@ -987,7 +1068,6 @@ int dn_box_sums(int64_t n, const double *y, const double *r, const uint8_t *larg
             for (int64_t q = 0; q < m; ++q)
                 visit[cnt[key[q]]++] = q;
         }
-        free(key);
     }
     /* pair symmetry (off if a sphere is the centre of two cubes): per sorted sphere of each
      * grid, its cube, that cube's rank in the visiting order and half-side */
@@ -995,8 +1075,8 @@ int dn_box_sums(int64_t n, const double *y, const double *r, const uint8_t *larg
     double *gh[2] = {NULL, NULL};
     int sym = 0;
     if (rc == 0) {
-        box_of = malloc((size_t)n * sizeof(int64_t));
-        rank = malloc((size_t)m * sizeof(int64_t));
+        box_of = arena_alloc(&A, (size_t)n * sizeof(int64_t));
+        rank = arena_alloc(&A, (size_t)m * sizeof(int64_t));
         sym = box_of && rank;
         if (sym) {
             for (int64_t i = 0; i < n; ++i)
@@ -1011,9 +1091,9 @@ int dn_box_sums(int64_t n, const double *y, const double *r, const uint8_t *larg
         }
         for (int k = 0; k < ng && sym; ++k) {
             int64_t gn = grids[k].n;
-            gbox[k] = malloc((size_t)gn * sizeof(int64_t));
-            grank[k] = malloc((size_t)gn * sizeof(int64_t));
-            gh[k] = malloc((size_t)gn * sizeof(double));
+            gbox[k] = arena_alloc(&A, (size_t)gn * sizeof(int64_t));
+            grank[k] = arena_alloc(&A, (size_t)gn * sizeof(int64_t));
+            gh[k] = arena_alloc(&A, (size_t)gn * sizeof(double));
             if (!gbox[k] || !grank[k] || !gh[k]) {
                 sym = 0;
                 break;
@@ -1044,19 +1124,9 @@ int dn_box_sums(int64_t n, const double *y, const double *r, const uint8_t *larg
             job.grank[k] = grank[k];
             job.gh[k] = gh[k];
         }
-        rc = run_box_job(&job, out, nthreads);
+        rc = run_box_job(&job, out, nthreads, &A);
     }
-    for (int k = 0; k < 2; ++k) {
-        free(gbox[k]);
-        free(grank[k]);
-        free(gh[k]);
-    }
-    free(box_of);
-    free(rank);
-    free(visit);
-    free(cnt);
-    for (int k = 0; k < ng; ++k)
-        grid_free(&grids[k]);
+    arena_close(&A);
     return rc;
 }
 
@@ -1167,8 +1237,12 @@ int dn_nearest_large(int64_t n, const double *x, const double *r, int64_t nl,
     }
     /* cubes of about the spacing: a couple of spheres per cell */
     double spacing = nl > 1 ? ext / cbrt((double)nl) : rmax;
-    if (grid_build(&g, x, r, large, nl, 0.5 * (spacing > rmax ? spacing : rmax)) != 0)
+    arena_t A;
+    arena_open(&A);
+    if (grid_build(&g, x, r, large, nl, 0.5 * (spacing > rmax ? spacing : rmax), &A) != 0) {
+        arena_close(&A);
         return -1;
+    }
     int64_t kmax = g.nc[0] > g.nc[1] ? g.nc[0] : g.nc[1];
     kmax = kmax > g.nc[2] ? kmax : g.nc[2];
     /* queries are independent: each thread writes its own run of out */
@@ -1188,6 +1262,6 @@ int dn_nearest_large(int64_t n, const double *x, const double *r, int64_t nl,
         else
             near_run(&runs[t]);
     }
-    grid_free(&g);
+    arena_close(&A);
     return 0;
 }
