@@ -44,6 +44,8 @@
 #define DN_ABI 3
 /* fewer cubes than this per thread: not worth a thread */
 #define DN_MIN_PER_THREAD 512
+/* cubes per chunk of a thread: the threads take chunks in turn (balance, same for every run) */
+#define DN_CHUNK 256
 #define HALF_PI 1.57079632679489661923132169163975144
 #define PI 3.14159265358979323846264338327950288
 #define TINY 1e-300
@@ -915,7 +917,7 @@ typedef struct {
 
 typedef struct {
     const box_job_t *job;
-    int64_t t0, t1; /* run of the visiting order */
+    int64_t t0, step; /* chunks t0, t0 + step, ... of DN_CHUNK cubes of the visiting order */
     double *out;    /* (3, m) at least: solid volume, area, skeleton volume */
     batch_t *batch; /* the run's cut spheres waiting for their pieces */
 } box_run_t;
@@ -931,24 +933,27 @@ static void *box_run(void *arg)
     P.m = m;
     P.batch = R->batch;
     P.batch->n = 0;
-    for (int64_t t = R->t0; t < R->t1; ++t) {
-        int64_t q = J->visit[t];
-        const double *c = J->y + 3 * J->centre[q];
-        P.q = q;
-        P.qrank = t;
-        P.rc = J->r[J->centre[q]];
-        for (int k = 0; k < J->ng; ++k) {
-            double v, s;
-            P.box = J->sym ? J->gbox[k] : NULL;
-            P.rank = J->grank[k];
-            P.h = J->gh[k];
-            P.group_large = J->is_large[k];
-            P.same_group = (J->large[J->centre[q]] != 0) == J->is_large[k];
-            grid_query(&J->grids[k], c, J->h[q], &P, &v, &s);
-            out[q] += v;
-            out[m + q] += s;
-            if (J->is_large[k])
-                out[2 * m + q] += v;
+    for (int64_t c0 = R->t0 * DN_CHUNK; c0 < m; c0 += R->step * DN_CHUNK) {
+        int64_t c1 = c0 + DN_CHUNK < m ? c0 + DN_CHUNK : m;
+        for (int64_t t = c0; t < c1; ++t) {
+            int64_t q = J->visit[t];
+            const double *c = J->y + 3 * J->centre[q];
+            P.q = q;
+            P.qrank = t;
+            P.rc = J->r[J->centre[q]];
+            for (int k = 0; k < J->ng; ++k) {
+                double v, s;
+                P.box = J->sym ? J->gbox[k] : NULL;
+                P.rank = J->grank[k];
+                P.h = J->gh[k];
+                P.group_large = J->is_large[k];
+                P.same_group = (J->large[J->centre[q]] != 0) == J->is_large[k];
+                grid_query(&J->grids[k], c, J->h[q], &P, &v, &s);
+                out[q] += v;
+                out[m + q] += s;
+                if (J->is_large[k])
+                    out[2 * m + q] += v;
+            }
         }
     }
     batch_flush(P.batch, out, m);
@@ -964,7 +969,7 @@ static int run_box_job(const box_job_t *job, double *out, int nthreads, arena_t 
     if (!batches)
         return -1;
     if (T == 1) {
-        box_run_t R = {job, 0, m, out, batches};
+        box_run_t R = {job, 0, 1, out, batches};
         box_run(&R);
         return 0;
     }
@@ -976,8 +981,8 @@ static int run_box_job(const box_job_t *job, double *out, int nthreads, arena_t 
         return -1;
     for (int t = 0; t < T; ++t) {
         runs[t].job = job;
-        runs[t].t0 = m * t / T;
-        runs[t].t1 = m * (t + 1) / T;
+        runs[t].t0 = t;
+        runs[t].step = T;
         runs[t].out = buf + (size_t)t * 3 * (size_t)m;
         runs[t].batch = batches + t;
         started[t] = 0;
