@@ -135,7 +135,6 @@ def run(
                 cpu=cpu,
                 share_features=tm["features"] / tm["total"],
                 share_network=tm["network"] / tm["total"],
-                share_large=tm["large"] / tm["total"],
                 targets=targets,
                 threads=threads,
             )
@@ -186,18 +185,17 @@ def main(argv=None) -> int:
         f"# model: {what}; fines per pore: {args.fines_per_pore}; best of {args.repeat} (by wall "
         f"time); box sums: {kernel_name()}",
         "# particles/s = N / wall seconds (meaningful on an otherwise idle machine), per CPU s =",
-        "# N / CPU seconds of all threads; the split is the share of wall time in small-particle",
-        "# boxes (features), the network, large-particle boxes",
+        "# N / CPU seconds of all threads; the split is the share of wall time in the boxes of",
+        "# small and large particles (features: one pass) and in the network (with range checks)",
         f"{'threads':>7} {'N':>8} {'small':>7} {'large':>7} {'targets':>7} {'wall s':>8} "
-        f"{'CPU s':>8} {'particles/s':>12} {'per CPU s':>10} {'features':>8} {'network':>8} "
-        f"{'large':>8}",
+        f"{'CPU s':>8} {'particles/s':>12} {'per CPU s':>10} {'features':>8} {'network':>8}",
     ]
     for w in rows:
         lines.append(
             f"{w['threads']:>7} {w['n']:>8} {w['small']:>7} {w['large']:>7} {w['targets']:>7} "
             f"{w['wall']:>8.3f} {w['cpu']:>8.3f} {w['n'] / w['wall']:>12.3g} "
             f"{w['n'] / w['cpu']:>10.3g} {w['share_features']:>8.1%} "
-            f"{w['share_network']:>8.1%} {w['share_large']:>8.1%}"
+            f"{w['share_network']:>8.1%}"
         )
     text = "\n".join(lines)
     print(text)

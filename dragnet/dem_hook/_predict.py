@@ -124,6 +124,31 @@ def _check_surface(bv, idx, r, rows=None) -> None:
         )
 
 
+#: Rows per thread below which the network runs on one thread.
+_ROWS_PER_THREAD = 16384
+
+
+def _predict_rows(model, X: np.ndarray, threads) -> np.ndarray:
+    """``model.predict(X)`` as a flat float64 array.
+
+    A :class:`dragnet.ann.DragModel` on many rows runs on several threads (numpy releases the
+    GIL; each row's value is the same as on one).
+    """
+    from dragnet.ann import DragModel
+
+    from ._ckernel import threads as _threads
+
+    t = min(_threads(threads), len(X) // _ROWS_PER_THREAD) if type(model) is DragModel else 1
+    if t <= 1:
+        return np.asarray(model.predict(X), dtype=np.float64).reshape(-1)
+    from concurrent.futures import ThreadPoolExecutor
+
+    bounds = [len(X) * k // t for k in range(t + 1)]
+    with ThreadPoolExecutor(t) as pool:
+        parts = pool.map(lambda k: model.predict(X[bounds[k] : bounds[k + 1]]), range(t))
+        return np.concatenate([np.asarray(p, dtype=np.float64).reshape(-1) for p in parts])
+
+
 def _check_model(model):
     for attr in ("feature_names", "input_min", "input_max", "length_scale", "predict"):
         if not hasattr(model, attr):
@@ -295,8 +320,7 @@ def predict_drag(
         f_small = np.array(bv.cgm_s, dtype=np.float64)  # CGM-S fallback
     n_net = int(use_net.sum())
     if n_net:
-        pred = np.asarray(model.predict(X if n_net == len(X) else X[use_net]), dtype=np.float64)
-        pred = pred.reshape(-1)
+        pred = _predict_rows(model, X if n_net == len(X) else X[use_net], threads)
         if pred.shape != (n_net,):
             raise ValueError(f"model.predict returned shape {pred.shape}, expected (N,)")
         if not np.all(np.isfinite(pred)):
