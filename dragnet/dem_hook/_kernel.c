@@ -4,16 +4,22 @@
  * volume and surface of all spheres inside each cube, of the large spheres only, and of the
  * centred sphere itself. Same conventions and closed forms as _features._box_sums (single
  * flow frame) and _geometry._cut_centred_unit / _cut_unit / _corner_unit / _edge_unit, which
- * this file ports line by line (see their docstrings for the derivation).
+ * this file ports (see their docstrings for the derivation).
  *
  * Neighbours: large and small spheres are binned separately into uniform cell grids (cells
- * sorted column by column, z fastest, by a counting sort). For a cube, the cells within its
- * half-side plus the group's largest radius are visited column by column; the cells of a column
- * that lie wholly inside the cube shrunk by that radius hold only spheres wholly inside the
- * cube, whose sums come from prefix sums (double-double, so that differences keep full
- * relative precision); the other cells' spheres are classified one by one exactly as in the
- * numpy path (inside: d <= -r; cut: |d| < r; d = Chebyshev distance to the box surface).
- * A cut pair of equal spheres centred in equal cubes is computed once for both cubes.
+ * sorted column by column, z fastest, by a counting sort; one 64-byte record per sphere). For
+ * a cube, the cells within its half-side plus the group's largest radius are visited column by
+ * column; the cells of a column that lie wholly inside the cube shrunk by that radius hold only
+ * spheres wholly inside the cube, whose sums come from prefix sums (double-double, so that
+ * differences keep full relative precision); the other cells' spheres are classified one by
+ * one exactly as in the numpy path (inside: d <= -r; cut: |d| < r; d = Chebyshev distance to
+ * the box surface). A cut pair of equal spheres centred in equal cubes is computed once for
+ * both cubes.
+ *
+ * Cut spheres are queued in batches: their cap terms are planned, and their edge and corner
+ * pieces evaluated, in loops the compiler vectorises (AVX2 and AVX-512 clones on x86-64 with
+ * GCC, chosen at load time). The loops use the same IEEE operations lane by lane and no fused
+ * multiply-adds, so every clone gives the same values bit for bit.
  *
  * Differences from the numpy formulas (same quantities to ~1e-15): the corner and edge pieces
  * use the Gauss-Bonnet form of the spherical part (6 and 3 arctangents instead of 10 and 4),
@@ -23,15 +29,18 @@
  * dn_nearest_large: the nearest large sphere by surface gap, ties to the lowest index, as
  * _features._nearest_large, by a ring search in a cell grid.
  *
- * Threads: both entry points take a thread count. The cubes (queries) are split into contiguous
- * runs of the visiting order, one per POSIX thread; each thread adds into its own buffer (the
- * pair symmetry writes into other cubes' sums) and the buffers are summed in thread order, so a
- * result does not depend on scheduling; with one thread the sums go straight into the output
- * (the summation order of the single-threaded kernel). Different thread counts agree to
- * round-off (~1e-16 relative).
+ * Threads: both entry points take a thread count. The cubes (queries) are cut into chunks of
+ * DN_CHUNK cubes of the visiting order, which the POSIX threads take in turn (thread t: chunks
+ * t, t + T, ...); each thread adds into its own buffer (the pair symmetry writes into other
+ * cubes' sums) and the buffers are summed in thread order, so a result does not depend on
+ * scheduling; with one thread the sums go straight into the output. Different thread counts
+ * agree to round-off (~1e-16 relative).
+ *
+ * Memory: the scratch memory of a call is kept for the next call (see "scratch memory");
+ * dn_release frees it.
  *
  * Built by dragnet/dem_hook/_ckernel.py with  cc -O3 -fPIC -shared -std=c99 -ffp-contract=off
- * -pthread.
+ * -fno-math-errno -fno-trapping-math -pthread.
  */
 #define _POSIX_C_SOURCE 200809L
 #include <float.h>
