@@ -87,6 +87,20 @@ def machine_speed() -> float:
     return best / a.size * 1e9
 
 
+def cpu_speed() -> float:
+    """ns per element of ``np.tanh`` on 1e5 float64 in cache (compute-bound; the VMs here drift
+    by up to ~2x in this figure within an hour, and ``predict_drag`` with it)."""
+    a = np.random.default_rng(0).random(10**5)
+    out = np.empty_like(a)
+    best = np.inf
+    for _ in range(20):
+        t = time.perf_counter()
+        for _ in range(10):
+            np.tanh(a, out=out)
+        best = min(best, (time.perf_counter() - t) / 10)
+    return best / a.size * 1e9
+
+
 def kernel_name() -> str:
     """Which box-sum implementation ``predict_drag`` uses here (``DRAGNET_KERNEL``)."""
     from dragnet.dem_hook import _ckernel
@@ -171,6 +185,7 @@ def main(argv=None) -> int:
     from dragnet.dem_hook._ckernel import threads as default_threads
 
     counts = args.threads or sorted({1, default_threads()})
+    cpu0 = cpu_speed()
     rows = []
     for t in counts:
         rows += run(args.sizes, args.repeat, args.fines_per_pore, model, threads=t)
@@ -181,7 +196,8 @@ def main(argv=None) -> int:
         "$ " + " ".join([os.path.relpath(sys.executable), *sys.argv]),
         f"# {platform.node()} {platform.machine()}, {os.cpu_count()} cores, load average "
         f"{os.getloadavg()[0]:.1f}; python {platform.python_version()}, numpy {np.__version__}; "
-        f"float64 multiply {machine_speed():.2f} ns/element",
+        f"float64 multiply {machine_speed():.2f} ns/element, tanh in cache {cpu0:.2f} -> "
+        f"{cpu_speed():.2f} ns/element (before -> after the timings)",
         f"# model: {what}; fines per pore: {args.fines_per_pore}; best of {args.repeat} (by wall "
         f"time); box sums: {kernel_name()}",
         "# particles/s = N / wall seconds (meaningful on an otherwise idle machine), per CPU s =",
