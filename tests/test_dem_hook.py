@@ -666,3 +666,15 @@ def test_matrix_columns_are_the_named_features():
         np.testing.assert_array_equal(X[:, k], feats[nm])
     with pytest.raises(ValueError, match="cannot be computed"):
         bv.matrix(["cgm_v", "tortuosity"])
+
+
+def test_one_gradient_vector_equals_the_same_gradient_per_particle():
+    # the (3,) fast path must give exactly the forces of that gradient repeated per particle
+    rng = np.random.default_rng(8)
+    x = rng.uniform(0.0, 0.03, (400, 3))
+    r = np.where(np.arange(400) < 60, 2.5e-3, rng.uniform(2e-4, 6e-4, 400))
+    for _ in range(5):
+        g = rng.normal(size=3) * 10 ** rng.uniform(-2, 4)
+        a = predict_drag(x, r, g)
+        b = predict_drag(x, r, np.tile(g, (len(x), 1)))
+        np.testing.assert_array_equal(a, b)

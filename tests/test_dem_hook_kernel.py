@@ -428,17 +428,36 @@ def test_thread_count_validation(monkeypatch):
             bounding_volumes(x, r, threads=bad)
 
 
+def _cpu_flags() -> set:
+    try:
+        text = Path("/proc/cpuinfo").read_text()
+    except OSError:
+        return set()
+    for line in text.splitlines():
+        if line.startswith("flags"):
+            return set(line.split(":", 1)[1].split())
+    return set()
+
+
 @needs_cc
 def test_vector_clones_compute_the_same_values_as_scalar_code(tmp_path):
-    # the edge and corner pieces run in loops with AVX2 / AVX-512 clones picked at load time;
-    # a build without clones (scalar code everywhere) must give the same sums bit for bit, so
-    # that results do not depend on the CPU. Dense equal fines: all piece kinds and pairs.
+    # the cut spheres' terms and pieces run in loops with AVX2 / AVX-512 clones picked at load
+    # time: truly scalar code (no clones, no auto-vectorisation) and builds for each vector ISA
+    # this CPU has must give the same sums bit for bit, so that results do not depend on the
+    # CPU. Dense equal and unequal fines, small boxes: caps, edges, corners, pairs, wide balls.
     cc = _ckernel._compiler()
-    scalar = tmp_path / "scalar.so"
-    cmd = [*cc, *_ckernel.CFLAGS, "-DDN_NO_CLONES", "-o", str(scalar), str(_ckernel.SOURCE)]
-    subprocess.run([*cmd, *_ckernel.LIBS], check=True, capture_output=True)
-    lib_s = _ckernel._bind(scalar)
-    lib_v = _ckernel._bind(_ckernel.build())
+    flags = _cpu_flags()
+    variants = {"scalar": ["-DDN_NO_CLONES", "-fno-tree-vectorize"]}
+    if "avx2" in flags:
+        variants["avx2"] = ["-DDN_NO_CLONES", "-mavx2"]
+    if "avx512f" in flags:
+        variants["avx512f"] = ["-DDN_NO_CLONES", "-mavx512f"]
+    libs = {"default": _ckernel._bind(_ckernel.build())}
+    for name, extra in variants.items():
+        so = tmp_path / f"{name}.so"
+        cmd = [*cc, *_ckernel.CFLAGS, *extra, "-o", str(so), str(_ckernel.SOURCE), *_ckernel.LIBS]
+        subprocess.run(cmd, check=True, capture_output=True)
+        libs[name] = _ckernel._bind(so)
     rng = np.random.default_rng(11)
     for equal in (False, True):
         n = 4000
@@ -448,13 +467,15 @@ def test_vector_clones_compute_the_same_values_as_scalar_code(tmp_path):
         large = np.zeros(n, dtype=bool)
         large[:200] = True
         idx = np.arange(n)
-        half = np.where(large, 0.07, rng.choice([0.05, 0.08], n))
+        # half-sides from below a fine's radius (wide balls) to several large radii
+        half = np.where(large, 0.07, rng.choice([0.002, 0.05, 0.08], n))
         if equal:
             half[200:] = 0.05
-        a = _ckernel.box_sums(lib_s, x, r, large, idx, half, 1)
-        b = _ckernel.box_sums(lib_v, x, r, large, idx, half, 1)
-        np.testing.assert_array_equal(a, b)
-        assert np.all(a[1] > 0)
+        sums = {k: _ckernel.box_sums(lib, x, r, large, idx, half, 1) for k, lib in libs.items()}
+        for k, v in sums.items():
+            np.testing.assert_array_equal(v, sums["scalar"], err_msg=k)
+        # not vacuous: most boxes hold surface (a box inside its own sphere holds none)
+        assert np.mean(sums["scalar"][1] > 0) > 0.6
 
 
 @needs_cc
@@ -491,7 +512,12 @@ def test_concurrent_calls_and_released_scratch_memory_give_the_same_sums(monkeyp
         np.testing.assert_array_equal(b, near)
     _ckernel.release()
     np.testing.assert_array_equal(_ckernel.box_sums(lib, x, r, large, idx, half, 1), ref)
-    # a larger call after a smaller one grows the kept memory
-    big = np.concatenate([idx, idx[:100] * 0 + np.arange(100)])
-    _ckernel.box_sums(lib, x, r, large, big, np.full(len(big), 0.08), 2)
+    # a much larger call grows the kept memory (new blocks, merged into one when it returns);
+    # the smaller call then runs in that used memory
+    xb = rng.uniform(0.0, 3.0, (60000, 3))
+    rb = rng.uniform(0.005, 0.03, 60000)
+    lb = np.arange(60000) < 2000
+    ib = np.arange(2000, 60000)
+    _ckernel.box_sums(lib, xb, rb, lb, ib, np.full(len(ib), 0.08), 2)
     np.testing.assert_array_equal(_ckernel.box_sums(lib, x, r, large, idx, half, 1), ref)
+    np.testing.assert_array_equal(_ckernel.nearest_large(lib, x, r, li, idx, 1e-12, 1), near)

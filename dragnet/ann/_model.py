@@ -61,7 +61,8 @@ FORMAT = "dragnet.ann.DragModel"
 #: Version of the file layout; :meth:`DragModel.load` reads this version only.
 FORMAT_VERSION = 1
 #: Rows per pass of :meth:`DragModel.predict`: the layers' temporaries stay in cache (1.6x
-#: faster at 5e4 rows than one pass); each row's result does not depend on the chunking.
+#: faster at 5e4 rows than one pass). A short last pass joins the previous one; results agree
+#: with one pass to round-off (BLAS may sum a short block differently).
 _PREDICT_CHUNK = 8192
 #: Names of the split codes 0, 1, 2 of the ``split`` array.
 SPLIT_NAMES = ("train", "val", "test")
@@ -189,9 +190,12 @@ class DragModel:
         """
         X = self._as_inputs(X)
         out = np.empty(len(X))
-        for s in range(0, len(X), _PREDICT_CHUNK):
-            xs = self.input_map.apply(X[s : s + _PREDICT_CHUNK])
-            out[s : s + _PREDICT_CHUNK] = forward(self.layers, self.activations, xs)[:, 0]
+        starts = list(range(0, len(X), _PREDICT_CHUNK))
+        if len(starts) > 1 and len(X) - starts[-1] < _PREDICT_CHUNK // 4:
+            starts.pop()  # no short tail: it joins the previous pass
+        for s, e in zip(starts, [*starts[1:], len(X)], strict=True):
+            xs = self.input_map.apply(X[s:e])
+            out[s:e] = forward(self.layers, self.activations, xs)[:, 0]
         return inverse_transform_target(self.target_transform, self.target_map.inverse(out))
 
     def in_range(self, X, rtol: float = 0.0) -> np.ndarray:

@@ -6,6 +6,7 @@
   CGM-S shares, d/D, offsets to the nearest large particle in the flow frame).
 - :func:`sphere_box_volume_area` (and ``sphere_box_volume``, ``sphere_box_area``): exact volume
   and surface of spheres inside axis-aligned boxes.
+- :func:`release_kernel_memory`: free the scratch memory the C kernel keeps between calls.
 
 Importing this package needs only numpy and scipy: never yade, torch, dolfinx or gmsh. The YADE
 adapter is :mod:`dragnet.dem_hook.yade` (import it explicitly).
@@ -20,7 +21,13 @@ from ._features import (
     small_mask,
 )
 from ._geometry import sphere_box_area, sphere_box_volume, sphere_box_volume_area
-from ._predict import OUT_OF_RANGE_POLICIES, DragInfo, default_model, predict_drag
+from ._predict import (
+    OUT_OF_RANGE_POLICIES,
+    DragInfo,
+    default_model,
+    predict_drag,
+    release_kernel_memory,
+)
 
 __all__ = [
     "BOX_FACTORS",
@@ -32,6 +39,7 @@ __all__ = [
     "default_model",
     "flow_frame",
     "predict_drag",
+    "release_kernel_memory",
     "small_mask",
     "sphere_box_area",
     "sphere_box_volume",

@@ -273,8 +273,10 @@ def box_sums(lib, y, r, large, centre, half, nthreads=None) -> np.ndarray:
 def release() -> None:
     """Free the scratch memory the kernel keeps between calls (if it is loaded).
 
-    The kernel keeps the cell grids' memory of a call for the next one (as much as the largest
-    call so far needed: ~200 bytes per sphere); the next call allocates it again.
+    The kernel keeps the scratch memory of a call (cell grids, orders, thread buffers) for the
+    next one, up to about twice what the largest call so far needed (~200 bytes per sphere and
+    ~24 per box and thread); after ``release()`` the next call allocates it again. Also
+    Public as :func:`dragnet.dem_hook.release_kernel_memory`.
     """
     with _lock:
         lib = _state["lib"]

@@ -220,13 +220,17 @@ static void cut_unit(const double lo[3], const double hi[3], double *vol, double
 static inline double cap_vol(double x) { return PI / 12.0 * (1.0 - x) * (1.0 - x) * (2.0 + x); }
 
 /* ------------------------------------------------------------------ batched closed forms */
-/* The cut spheres of a run of cubes are planned one by one (the cap and constant terms of
- * cut_centred_unit, in its order) and their edge and corner pieces are evaluated together, in
- * loops the compiler vectorises: branch-free twins of atan2_pos, edge_unit and corner_unit with
- * the same operations, hence the same values bit for bit (IEEE +, -, *, /, sqrt are exact per
- * lane; -ffp-contract=off forbids fused multiply-adds). On x86-64 with GCC the two loops carry
- * AVX-512 and AVX2 clones picked at load time; the results do not depend on which one runs. */
-#if defined(__GNUC__) && !defined(__clang__) && defined(__x86_64__) && !defined(DN_NO_CLONES)
+/* The cut spheres of a run of cubes are queued in a batch; their cap and constant terms
+ * (plan_batch, the inclusion-exclusion of _geometry._cut_centred_unit) and their edge and
+ * corner pieces (edge_batch, corner_batch: branch-free twins of atan2_pos, edge_unit and
+ * corner_unit) are computed in loops the compiler vectorises, and apply_batch adds them in the
+ * order of the scalar sum. Lane by lane the loops use the same IEEE operations (+, -, *, /,
+ * sqrt are exact per lane; -ffp-contract=off forbids fused multiply-adds), so every clone and
+ * a scalar build give the same values bit for bit. With GCC on x86-64 Linux the loops carry
+ * AVX-512 and AVX2 clones picked at load time. */
+/* target_clones needs ifunc: GCC on x86-64 Linux with glibc */
+#if defined(__GNUC__) && !defined(__clang__) && defined(__x86_64__) && defined(__linux__) \
+    && defined(__GLIBC__) && !defined(DN_NO_CLONES)
 #define DN_CLONES __attribute__((target_clones("avx512f", "avx2", "default")))
 #else
 #define DN_CLONES
@@ -295,7 +299,8 @@ DN_CLONES static void corner_batch(int n, const double *restrict A, const double
 }
 
 #define DN_BATCH 256
-#define DN_ZERO (3 * DN_BATCH) /* a piece slot that stays zero: the missing pieces */
+#define DN_EZERO (3 * DN_BATCH) /* edge slot that stays zero: the missing edge pieces */
+#define DN_CZERO DN_BATCH       /* corner slot that stays zero: no corner piece */
 /* cut spheres of a run of cubes waiting for their parts; out (5, m) receives them */
 typedef struct {
     int n;
@@ -311,7 +316,7 @@ typedef struct {
     int es0[DN_BATCH], es1[DN_BATCH], es2[DN_BATCH], cs[DN_BATCH]; /* their slots */
     double ea[3 * DN_BATCH + 1], eb[3 * DN_BATCH + 1], ev[3 * DN_BATCH + 1], es[3 * DN_BATCH + 1];
     double xa[DN_BATCH + 1], xb[DN_BATCH + 1], xc[DN_BATCH + 1];
-    double xv[3 * DN_BATCH + 1], xs[3 * DN_BATCH + 1];
+    double xv[DN_BATCH + 1], xs[DN_BATCH + 1];
 } batch_t;
 
 /* the cap and constant terms of the inclusion-exclusion of a ball centred at (u0, u1, u2) >= 0
@@ -406,29 +411,29 @@ static void batch_flush(batch_t *B, double *out, int64_t m)
         B->ea[ne] = B->th0[k];
         B->eb[ne] = B->th1[k];
         e = f & 1;
-        B->es0[k] = e ? ne : DN_ZERO;
+        B->es0[k] = e ? ne : DN_EZERO;
         ne += e;
         B->ea[ne] = B->th0[k];
         B->eb[ne] = B->th2[k];
         e = (f >> 1) & 1;
-        B->es1[k] = e ? ne : DN_ZERO;
+        B->es1[k] = e ? ne : DN_EZERO;
         ne += e;
         B->ea[ne] = B->th1[k];
         B->eb[ne] = B->th2[k];
         e = (f >> 2) & 1;
-        B->es2[k] = e ? ne : DN_ZERO;
+        B->es2[k] = e ? ne : DN_EZERO;
         ne += e;
         B->xa[nc] = B->th0[k];
         B->xb[nc] = B->th1[k];
         B->xc[nc] = B->th2[k];
         e = (f >> 3) & 1;
-        B->cs[k] = e ? nc : DN_ZERO;
+        B->cs[k] = e ? nc : DN_CZERO;
         nc += e;
     }
     edge_batch(ne, B->ea, B->eb, B->ev, B->es);
     corner_batch(nc, B->xa, B->xb, B->xc, B->xv, B->xs);
-    B->ev[DN_ZERO] = B->es[DN_ZERO] = 0.0;
-    B->xv[DN_ZERO] = B->xs[DN_ZERO] = 0.0;
+    B->ev[DN_EZERO] = B->es[DN_EZERO] = 0.0;
+    B->xv[DN_CZERO] = B->xs[DN_CZERO] = 0.0;
     double V[DN_BATCH], S[DN_BATCH];
     apply_batch(B, n, V, S);
     for (int k = 0; k < n; ++k) {
@@ -590,7 +595,6 @@ typedef struct {
     double rmax;        /* largest radius (candidate and interior margin) */
     int64_t *cstart;    /* (ncell + 1): first sorted sphere of each cell */
     double *px, *py, *pz, *pr, *pv, *pa; /* sorted spheres: position, radius, volume, area */
-    double *pinv, *pr2, *pr3;            /* 1 / r, r^2, r^3 */
     double *rec;  /* per sorted sphere one 64-byte line: x, y, z, r, volume, area, 1 / r, r^3 */
     int64_t *pid;                        /* original index of each sorted sphere */
     double *sv_h, *sv_l, *sa_h, *sa_l;   /* (n + 1) prefix sums of pv, pa (double-double) */
@@ -689,7 +693,7 @@ static int grid_build(grid_t *g, const double *y, const double *r, const int64_t
     g->margin = 1e-9 * best_w + 64.0 * DBL_EPSILON * (scale + best_w);
     g->cstart = arena_zalloc(A, ((size_t)ncell + 1) * sizeof(int64_t));
     int64_t *cid = arena_alloc(A, (size_t)(n > 0 ? n : 1) * sizeof(int64_t));
-    g->px = arena_alloc(A, (size_t)(9 * n + 1) * sizeof(double));
+    g->px = arena_alloc(A, (size_t)(6 * n + 1) * sizeof(double));
     g->sv_h = arena_alloc(A, (size_t)(4 * (n + 1)) * sizeof(double));
     g->pid = arena_alloc(A, (size_t)(n > 0 ? n : 1) * sizeof(int64_t));
     g->rec = arena_alloc(A, (size_t)(8 * n + 8) * sizeof(double));
@@ -701,9 +705,6 @@ static int grid_build(grid_t *g, const double *y, const double *r, const int64_t
     g->pr = g->pz + n;
     g->pv = g->pr + n;
     g->pa = g->pv + n;
-    g->pinv = g->pa + n;
-    g->pr2 = g->pinv + n;
-    g->pr3 = g->pr2 + n;
     g->sv_l = g->sv_h + (n + 1);
     g->sa_h = g->sv_l + (n + 1);
     g->sa_l = g->sa_h + (n + 1);
@@ -730,9 +731,6 @@ static int grid_build(grid_t *g, const double *y, const double *r, const int64_t
         g->pid[s] = idx[i];
         g->pv[s] = (4.0 / 3.0 * PI) * (ri * ri * ri);
         g->pa[s] = (4.0 * PI) * (ri * ri);
-        g->pinv[s] = 1.0 / ri;
-        g->pr2[s] = ri * ri;
-        g->pr3[s] = ri * ri * ri;
         double *rc = g->rec + 8 * s;
         rc[0] = p[0];
         rc[1] = p[1];
@@ -740,8 +738,8 @@ static int grid_build(grid_t *g, const double *y, const double *r, const int64_t
         rc[3] = ri;
         rc[4] = g->pv[s];
         rc[5] = g->pa[s];
-        rc[6] = g->pinv[s];
-        rc[7] = g->pr3[s];
+        rc[6] = 1.0 / ri;
+        rc[7] = ri * ri * ri;
     }
     /* prefix sums in double-double (TwoSum): a difference of two keeps full precision */
     double vh = 0.0, vl = 0.0, ah = 0.0, al = 0.0;
@@ -804,7 +802,7 @@ static void flush_cuts(const grid_t *g, const int64_t *queue, int nq, double cx,
         B->ay[b] = fabs(rj[1] - cy);
         B->az[b] = fabs(rj[2] - cz);
         B->inv[b] = rj[6];
-        B->r2[b] = rj[3] * rj[3]; /* = pr2, computed the same way */
+        B->r2[b] = rj[3] * rj[3];
         B->r3[b] = rj[7];
         B->h[b] = h;
         B->q[b] = P->q;
@@ -974,11 +972,12 @@ static int run_box_job(const box_job_t *job, double *out, int nthreads, arena_t 
 {
     int64_t m = job->m;
     int T = n_threads_for(nthreads, m);
-    batch_t *batches = arena_alloc(A, (size_t)T * sizeof(batch_t));
-    if (!batches)
-        return -1;
+    batch_t *batches[64];
+    for (int t = 0; t < T; ++t) /* one 64-byte aligned block each: no line shared by threads */
+        if (!(batches[t] = arena_alloc(A, sizeof(batch_t))))
+            return -1;
     if (T == 1) {
-        box_run_t R = {job, 0, 1, out, batches};
+        box_run_t R = {job, 0, 1, out, batches[0]};
         box_run(&R);
         return 0;
     }
@@ -993,7 +992,7 @@ static int run_box_job(const box_job_t *job, double *out, int nthreads, arena_t 
         runs[t].t0 = t;
         runs[t].step = T;
         runs[t].out = buf + (size_t)t * 3 * (size_t)m;
-        runs[t].batch = batches + t;
+        runs[t].batch = batches[t];
         started[t] = 0;
     }
     for (int t = 1; t < T; ++t)

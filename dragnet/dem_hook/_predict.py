@@ -16,7 +16,13 @@ import numpy as np
 
 from ._features import _boxes_pair, _positions_radii, small_mask
 
-__all__ = ["OUT_OF_RANGE_POLICIES", "DragInfo", "default_model", "predict_drag"]
+__all__ = [
+    "OUT_OF_RANGE_POLICIES",
+    "DragInfo",
+    "default_model",
+    "predict_drag",
+    "release_kernel_memory",
+]
 
 log = logging.getLogger(__name__)
 
@@ -71,6 +77,19 @@ def default_model():
     from dragnet.ann import load_model
 
     return load_model(None)
+
+
+def release_kernel_memory() -> None:
+    """Free the scratch memory the C kernel keeps between calls.
+
+    :func:`predict_drag` keeps the memory of its cell grids and thread buffers for the next
+    call (a DEM loop calls it with about the same assembly every time), up to about twice what
+    the largest call so far needed (~200 bytes per particle). Call this when no more calls
+    follow, or after one much larger than the next ones; the next call allocates it again.
+    """
+    from . import _ckernel
+
+    _ckernel.release()
 
 
 def _gradient(pressure_gradient, n: int) -> np.ndarray:
@@ -131,8 +150,9 @@ _ROWS_PER_THREAD = 16384
 def _predict_rows(model, X: np.ndarray, threads) -> np.ndarray:
     """``model.predict(X)`` as a flat float64 array.
 
-    A :class:`dragnet.ann.DragModel` on many rows runs on several threads (numpy releases the
-    GIL; each row's value is the same as on one).
+    A :class:`dragnet.ann.DragModel` on many rows runs on several threads, each on a run of
+    whole chunks of its ``predict`` (numpy releases the GIL); values agree with one thread to
+    round-off (BLAS may sum a short block differently).
     """
     from dragnet.ann import DragModel
 
@@ -143,7 +163,10 @@ def _predict_rows(model, X: np.ndarray, threads) -> np.ndarray:
         return np.asarray(model.predict(X), dtype=np.float64).reshape(-1)
     from concurrent.futures import ThreadPoolExecutor
 
-    bounds = [len(X) * k // t for k in range(t + 1)]
+    from dragnet.ann._model import _PREDICT_CHUNK
+
+    chunks = -(-len(X) // _PREDICT_CHUNK)
+    bounds = [min(len(X), _PREDICT_CHUNK * (chunks * k // t)) for k in range(t + 1)]
     with ThreadPoolExecutor(t) as pool:
         parts = pool.map(lambda k: model.predict(X[bounds[k] : bounds[k + 1]]), range(t))
         return np.concatenate([np.asarray(p, dtype=np.float64).reshape(-1) for p in parts])
@@ -226,8 +249,9 @@ def predict_drag(
     return_info : bool
         Also return a :class:`DragInfo` (it is logged at debug level in any case).
     threads : int, optional
-        Threads of the C kernel of the box sums (default ``DRAGNET_THREADS``, else the usable
-        cores, at most 8). Results agree to round-off whatever the count.
+        Threads of the C kernel of the box sums, and of the network when ``model`` is a
+        :class:`dragnet.ann.DragModel` with many rows (default ``DRAGNET_THREADS``, else the
+        usable cores, at most 8). Results agree to round-off whatever the count.
 
     Returns
     -------
@@ -257,7 +281,8 @@ def predict_drag(
         model = default_model()
     names, in_lo, in_hi, length_scale = _check_model(model)
     if g.ndim == 1:  # one gradient for all: scalars and one direction, no (N, 3) temporaries
-        gn = float(np.linalg.norm(g))
+        # the norm as the (N, 3) path sums it (a 1-D norm may differ in the last bit)
+        gn = float(np.linalg.norm(g[None], axis=1)[0])
         gnorm = np.full(n, gn)
         zero = np.full(n, gn == 0.0)
         flow = -g  # fluid flows down the gradient and drags the particles with it
