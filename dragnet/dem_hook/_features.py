@@ -43,8 +43,10 @@ Compiled kernel
     kernel (``_kernel.c`` through ctypes, :mod:`._ckernel`; built on first use): cell grids
     per group, prefix sums for the cells wholly inside a box, the same closed forms (corner
     and edge pieces by Gauss–Bonnet, with fewer arctangents), and each cut pair of equal
-    spheres in equal boxes computed once for both. It agrees with the numpy path to ~1e-12
-    (summation order differs). ``DRAGNET_KERNEL=numpy`` forces the numpy path; without a C
+    spheres in equal boxes computed once for both; the cut spheres' pieces are evaluated in
+    batches by vectorised loops (same values on every CPU). It agrees with the numpy path to
+    ~1e-12 (summation order differs). :func:`_boxes_pair` gets the boxes of the small and the
+    large particles from one pass. ``DRAGNET_KERNEL=numpy`` forces the numpy path; without a C
     compiler it is used after one warning. The kernel runs on ``threads`` POSIX threads
     (default ``DRAGNET_THREADS``, else the usable cores, at most 8; fewer for small calls);
     the result does not depend on scheduling, and different counts agree to round-off.
