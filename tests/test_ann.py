@@ -384,6 +384,23 @@ def test_golden_model_predictions():
         m.predict(g["X"][:, :6])
 
 
+def test_predict_in_chunks_agrees_with_row_by_row():
+    # predict() works in passes of _PREDICT_CHUNK rows (a short tail joins the previous pass):
+    # every row must come out as when predicted alone, to round-off
+    from dragnet.ann._model import _PREDICT_CHUNK
+
+    m = DragModel.load(DATA / "ann_golden_model.npz")
+    X0 = np.load(DATA / "ann_golden.npz")["X"]
+    rng = np.random.default_rng(4)
+    for n in (_PREDICT_CHUNK + 7, 2 * _PREDICT_CHUNK + _PREDICT_CHUNK // 2):
+        X = X0[rng.integers(0, len(X0), n)]
+        p = m.predict(X)
+        rows = rng.choice(n, 40, replace=False)
+        rows[:3] = (0, n - 1, _PREDICT_CHUNK)
+        single = np.array([m.predict(X[i])[0] for i in rows])
+        np.testing.assert_allclose(p[rows], single, rtol=1e-13, atol=0)
+
+
 def test_save_load_roundtrip_is_bit_for_bit(tmp_path):
     m = DragModel.load(DATA / "ann_golden_model.npz")
     path = m.save(tmp_path / "sub" / "model.npz")
