@@ -678,3 +678,17 @@ def test_one_gradient_vector_equals_the_same_gradient_per_particle():
         a = predict_drag(x, r, g)
         b = predict_drag(x, r, np.tile(g, (len(x), 1)))
         np.testing.assert_array_equal(a, b)
+
+
+def test_network_rows_on_threads_agree_with_one_thread():
+    # predict_drag runs a DragModel on the kernel's threads for many rows (whole chunks each)
+    from dragnet.dem_hook._predict import _ROWS_PER_THREAD, _predict_rows
+
+    m = default_model()
+    rng = np.random.default_rng(6)
+    n = 3 * _ROWS_PER_THREAD + 123
+    X = m.input_min + rng.uniform(size=(n, len(m.feature_names))) * (m.input_max - m.input_min)
+    one = _predict_rows(m, X, 1)
+    for t in (2, 3):
+        np.testing.assert_allclose(_predict_rows(m, X, t), one, rtol=1e-13, atol=0)
+    np.testing.assert_allclose(one, m.predict(X), rtol=1e-13, atol=0)
