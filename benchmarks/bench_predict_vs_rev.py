@@ -102,6 +102,10 @@ def main(argv=None) -> int:
         capture_output=True,
         text=True,
     ).stdout.strip()
+    sys.path.insert(0, str(ROOT / "benchmarks"))
+    from bench_predict import cpu_speed
+
+    cpu0 = cpu_speed()
     best = {"old": {}, "new": {}}
     check = {"old": {}, "new": {}}
     with tempfile.TemporaryDirectory(prefix="dragnet-rev-") as tmp:
@@ -120,7 +124,9 @@ def main(argv=None) -> int:
         "$ " + " ".join([os.path.relpath(sys.executable), *sys.argv]),
         f"# {platform.node()}, {os.cpu_count()} cores, load average {os.getloadavg()[0]:.1f}; "
         f"this checkout {head}{' (modified)' if dirty else ''} against {args.rev}; N = {n}; "
-        f"least wall time over {args.rounds} alternating turns x {args.repeat} calls",
+        f"least wall time over {args.rounds} alternating turns x {args.repeat} calls; tanh in "
+        f"cache {cpu0:.2f} -> {cpu_speed():.2f} ns/element (calibration of bench_predict.py, "
+        "before -> after)",
         f"{'case':<18} {'old s':>8} {'new s':>8} {'speed-up':>9} {'new particles/s':>16} "
         f"{'|F| sums agree':>15}",
     ]
