@@ -87,22 +87,22 @@ static inline double atan_red(double x)
     return x + x * (z * p / q);
 }
 
+/* y of any sign (negative only from rounding, for an angle about 0: -atan2(-y, x)); written
+ * without branches, so that the loops using it vectorise */
 static inline double atan2_pos(double y, double x)
 {
-    if (y < 0.0) /* only from rounding, for an angle about 0 */
-        return -atan2_pos(-y, x);
-    int swap = y > x;
-    double n = swap ? x : y, d = swap ? y : x;
-    if (!(d > 0.0))
-        return 0.0;
-    double r;
-    if (n <= 0.66 * d)
-        r = atan_red(n / d);
-    else
-        r = PIO4_HI + (atan_red((n - d) / (n + d)) + PIO4_LO);
-    return swap ? (PIO2_HI - r) + PIO2_LO : r;
+    double ay = fabs(y);
+    int swap = ay > x;
+    double n = swap ? x : ay, d = swap ? ay : x;
+    int red = !(n <= 0.66 * d);
+    double num = red ? n - d : n, den = red ? n + d : d;
+    int ok = d > 0.0;
+    double t = atan_red(num / (ok ? den : 1.0));
+    double r = red ? PIO4_HI + (t + PIO4_LO) : t;
+    r = swap ? (PIO2_HI - r) + PIO2_LO : r;
+    r = ok ? r : 0.0;
+    return y < 0.0 ? -r : r;
 }
-#define atan2 atan2_pos
 
 /* ------------------------------------------------------------------ closed forms (unit ball) */
 /* _geometry._corner_unit: a, b, c >= 0, (a, b) != (0, 0), a^2 + b^2 + c^2 < 1.
@@ -112,7 +112,7 @@ static inline double atan2_pos(double y, double x)
  * on) and phi_a the angle of the arc on the circle x = a (geodesic curvature a / rho_a times the
  * length rho_a phi_a); phi_a = t_zb - t_c_ac of the numpy formula, as one atan2 of the cross and
  * dot products of the arc's end points. The flat faces are those of the numpy formula. */
-static void corner_unit(double a, double b, double c, double *vol, double *area)
+static inline void corner_unit(double a, double b, double c, double *vol, double *area)
 {
     double a2 = a * a, b2 = b * b, c2 = c * c;
     double t;
@@ -122,11 +122,11 @@ static void corner_unit(double a, double b, double c, double *vol, double *area)
     double sac = sqrt(t > 0.0 ? t : 0.0);
     t = 1.0 - b2 - c2;
     double sbc = sqrt(t > 0.0 ? t : 0.0);
-    double phi_a = atan2(sac * zm - c * b, sac * b + c * zm);
-    double phi_b = atan2(sbc * zm - c * a, sbc * a + c * zm);
-    double phi_c = atan2(sbc * sac - b * a, sbc * a + b * sac);
-    double s = atan2(zm, a * b) + atan2(sac, a * c) + atan2(sbc, b * c) - PI - a * phi_a
-               - b * phi_b - c * phi_c;
+    double phi_a = atan2_pos(sac * zm - c * b, sac * b + c * zm);
+    double phi_b = atan2_pos(sbc * zm - c * a, sbc * a + c * zm);
+    double phi_c = atan2_pos(sbc * sac - b * a, sbc * a + b * sac);
+    double s = atan2_pos(zm, a * b) + atan2_pos(sac, a * c) + atan2_pos(sbc, b * c) - PI
+               - a * phi_a - b * phi_b - c * phi_c;
     double fa = 0.5 * (1.0 - a2) * phi_a - 0.5 * (b * zm + c * sac) + b * c;
     double fb = 0.5 * (1.0 - b2) * phi_b - 0.5 * (a * zm + c * sbc) + a * c;
     double fc = 0.5 * (1.0 - c2) * phi_c - 0.5 * (a * sac + b * sbc) + a * b;
@@ -136,22 +136,27 @@ static void corner_unit(double a, double b, double c, double *vol, double *area)
 
 /* _geometry._edge_unit: (a, b) != (0, 0); zero when a^2 + b^2 >= 1. With 3 arctangents:
  * atan2(a zm, b) + atan2(b zm, a) = atan2(zm, a b) (the corner angle, as above). */
-static void edge_unit(double a, double b, double *vol, double *area)
+static inline void edge_piece(double a, double b, double *vol, double *area) /* t > 0 */
 {
     double t = 1.0 - a * a - b * b;
-    if (!(t > 0.0)) {
-        *vol = 0.0;
-        *area = 0.0;
-        return;
-    }
     double zm = sqrt(t);
-    double t_zb = atan2(zm, b);
-    double t_za = atan2(zm, a);
-    double s = atan2(zm, a * b) - a * t_zb - b * t_za;
+    double t_zb = atan2_pos(zm, b);
+    double t_za = atan2_pos(zm, a);
+    double s = atan2_pos(zm, a * b) - a * t_zb - b * t_za;
     double fa = 0.5 * (1.0 - a * a) * t_zb - 0.5 * b * zm;
     double fb = 0.5 * (1.0 - b * b) * t_za - 0.5 * a * zm;
     *vol = (s - a * fa - b * fb) / 3.0;
     *area = s;
+}
+
+static void edge_unit(double a, double b, double *vol, double *area)
+{
+    if (!(1.0 - a * a - b * b > 0.0)) {
+        *vol = 0.0;
+        *area = 0.0;
+        return;
+    }
+    edge_piece(a, b, vol, area);
 }
 
 /* _geometry._corner_terms for one triple of thresholds in [0, 1) */
@@ -222,8 +227,8 @@ static inline double cap_vol(double x) { return PI / 12.0 * (1.0 - x) * (1.0 - x
 /* ------------------------------------------------------------------ batched closed forms */
 /* The cut spheres of a run of cubes are queued in a batch; their cap and constant terms
  * (plan_batch, the inclusion-exclusion of _geometry._cut_centred_unit) and their edge and
- * corner pieces (edge_batch, corner_batch: branch-free twins of atan2_pos, edge_unit and
- * corner_unit) are computed in loops the compiler vectorises, and apply_batch adds them in the
+ * corner pieces (edge_batch, corner_batch: loops over edge_piece and corner_unit, which are
+ * branch-free) are computed in loops the compiler vectorises, and apply_batch adds them in the
  * order of the scalar sum. Lane by lane the loops use the same IEEE operations (+, -, *, /,
  * sqrt are exact per lane; -ffp-contract=off forbids fused multiply-adds), so every clone and
  * a scalar build give the same values bit for bit. With GCC on x86-64 Linux the loops carry
@@ -236,38 +241,12 @@ static inline double cap_vol(double x) { return PI / 12.0 * (1.0 - x) * (1.0 - x
 #define DN_CLONES
 #endif
 
-/* atan2_pos without branches (same value on every input, -0.0 included) */
-static inline double atan2_v(double y, double x)
-{
-    double ay = fabs(y);
-    int swap = ay > x;
-    double n = swap ? x : ay, d = swap ? ay : x;
-    int red = !(n <= 0.66 * d);
-    double num = red ? n - d : n, den = red ? n + d : d;
-    int ok = d > 0.0;
-    double t = atan_red(num / (ok ? den : 1.0));
-    double r = red ? PIO4_HI + (t + PIO4_LO) : t;
-    r = swap ? (PIO2_HI - r) + PIO2_LO : r;
-    r = ok ? r : 0.0;
-    return y < 0.0 ? -r : r;
-}
-
 /* edge_unit for n pairs with 1 - a^2 - b^2 > 0 */
 DN_CLONES static void edge_batch(int n, const double *restrict A, const double *restrict B,
                                  double *restrict V, double *restrict S)
 {
-    for (int i = 0; i < n; ++i) {
-        double a = A[i], b = B[i];
-        double t = 1.0 - a * a - b * b;
-        double zm = sqrt(t);
-        double t_zb = atan2_v(zm, b);
-        double t_za = atan2_v(zm, a);
-        double s = atan2_v(zm, a * b) - a * t_zb - b * t_za;
-        double fa = 0.5 * (1.0 - a * a) * t_zb - 0.5 * b * zm;
-        double fb = 0.5 * (1.0 - b * b) * t_za - 0.5 * a * zm;
-        V[i] = (s - a * fa - b * fb) / 3.0;
-        S[i] = s;
-    }
+    for (int i = 0; i < n; ++i)
+        edge_piece(A[i], B[i], V + i, S + i);
 }
 
 /* corner_unit for n triples */
@@ -275,27 +254,8 @@ DN_CLONES static void corner_batch(int n, const double *restrict A, const double
                                    const double *restrict C, double *restrict V,
                                    double *restrict S)
 {
-    for (int i = 0; i < n; ++i) {
-        double a = A[i], b = B[i], c = C[i];
-        double a2 = a * a, b2 = b * b, c2 = c * c;
-        double t;
-        t = 1.0 - a2 - b2;
-        double zm = sqrt(t > 0.0 ? t : 0.0);
-        t = 1.0 - a2 - c2;
-        double sac = sqrt(t > 0.0 ? t : 0.0);
-        t = 1.0 - b2 - c2;
-        double sbc = sqrt(t > 0.0 ? t : 0.0);
-        double phi_a = atan2_v(sac * zm - c * b, sac * b + c * zm);
-        double phi_b = atan2_v(sbc * zm - c * a, sbc * a + c * zm);
-        double phi_c = atan2_v(sbc * sac - b * a, sbc * a + b * sac);
-        double s = atan2_v(zm, a * b) + atan2_v(sac, a * c) + atan2_v(sbc, b * c) - PI
-                   - a * phi_a - b * phi_b - c * phi_c;
-        double fa = 0.5 * (1.0 - a2) * phi_a - 0.5 * (b * zm + c * sac) + b * c;
-        double fb = 0.5 * (1.0 - b2) * phi_b - 0.5 * (a * zm + c * sbc) + a * c;
-        double fc = 0.5 * (1.0 - c2) * phi_c - 0.5 * (a * sac + b * sbc) + a * b;
-        V[i] = (s - a * fa - b * fb - c * fc) / 3.0;
-        S[i] = s;
-    }
+    for (int i = 0; i < n; ++i)
+        corner_unit(A[i], B[i], C[i], V + i, S + i);
 }
 
 #define DN_BATCH 256
