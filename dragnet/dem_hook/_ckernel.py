@@ -275,8 +275,8 @@ def release() -> None:
 
     The kernel keeps the scratch memory of a call (cell grids, orders, thread buffers) for the
     next one, up to about twice what the largest call so far needed (~200 bytes per sphere and
-    ~24 per box and thread); after ``release()`` the next call allocates it again. Also
-    Public as :func:`dragnet.dem_hook.release_kernel_memory`.
+    ~24 per box and thread); after ``release()`` the next call allocates it again. Public as
+    :func:`dragnet.dem_hook.release_kernel_memory`.
     """
     with _lock:
         lib = _state["lib"]

@@ -550,6 +550,11 @@ def _box_sums(x, r, large, centre, side, R, single: bool, threads=None):
     return out
 
 
+def _frame_arg(R, single: bool):
+    """The rotation argument of :func:`_box_sums`: one (3, 3) frame if ``single``, else all."""
+    return R[0] if single and len(R) else R
+
+
 def _frames(flow_direction, n: int, index: np.ndarray):
     u = np.asarray(flow_direction, dtype=np.float64)
     if u.shape == (3,):
@@ -624,7 +629,7 @@ def _boxes(x, r, large, idx, flow_direction, box_size, length_scale, nearest=Tru
     """Validated-input core of :func:`bounding_volumes`."""
     _check_threads(threads)
     R, single, near, side = _prepare(x, r, large, idx, flow_direction, box_size, nearest, threads)
-    sums = _box_sums(x, r, large, idx, side, R[0] if single and len(R) else R, single, threads)
+    sums = _box_sums(x, r, large, idx, side, _frame_arg(R, single), single, threads)
     return _finish(x, r, idx, R, single, near, side, sums, length_scale)
 
 
@@ -641,11 +646,12 @@ def _boxes_pair(x, r, large, si, li, flow_direction, box_size, length_scale, thr
     one = sa and sb and (not len(Ra) or not len(Rb) or np.array_equal(Ra[0], Rb[0]))
     if one and len(si) and len(li):
         both = np.concatenate([si, li])
-        sums = _box_sums(x, r, large, both, np.concatenate([side_a, side_b]), Ra[0], True, threads)
+        sides = np.concatenate([side_a, side_b])
+        sums = _box_sums(x, r, large, both, sides, _frame_arg(Ra, True), True, threads)
         sums_a, sums_b = sums[:, : len(si)], sums[:, len(si) :]
     else:
-        sums_a = _box_sums(x, r, large, si, side_a, Ra[0] if sa and len(Ra) else Ra, sa, threads)
-        sums_b = _box_sums(x, r, large, li, side_b, Rb[0] if sb and len(Rb) else Rb, sb, threads)
+        sums_a = _box_sums(x, r, large, si, side_a, _frame_arg(Ra, sa), sa, threads)
+        sums_b = _box_sums(x, r, large, li, side_b, _frame_arg(Rb, sb), sb, threads)
     return (
         _finish(x, r, si, *a, sums_a, length_scale),
         _finish(x, r, li, *b, sums_b, length_scale),

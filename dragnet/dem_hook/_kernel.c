@@ -554,7 +554,6 @@ typedef struct {
     double margin;      /* covers the rounding of cell assignment */
     double rmax;        /* largest radius (candidate and interior margin) */
     int64_t *cstart;    /* (ncell + 1): first sorted sphere of each cell */
-    double *px, *py, *pz, *pr, *pv, *pa; /* sorted spheres: position, radius, volume, area */
     double *rec;  /* per sorted sphere one 64-byte line: x, y, z, r, volume, area, 1 / r, r^3 */
     int64_t *pid;                        /* original index of each sorted sphere */
     double *sv_h, *sv_l, *sa_h, *sa_l;   /* (n + 1) prefix sums of pv, pa (double-double) */
@@ -653,18 +652,12 @@ static int grid_build(grid_t *g, const double *y, const double *r, const int64_t
     g->margin = 1e-9 * best_w + 64.0 * DBL_EPSILON * (scale + best_w);
     g->cstart = arena_zalloc(A, ((size_t)ncell + 1) * sizeof(int64_t));
     int64_t *cid = arena_alloc(A, (size_t)(n > 0 ? n : 1) * sizeof(int64_t));
-    g->px = arena_alloc(A, (size_t)(6 * n + 1) * sizeof(double));
     g->sv_h = arena_alloc(A, (size_t)(4 * (n + 1)) * sizeof(double));
     g->pid = arena_alloc(A, (size_t)(n > 0 ? n : 1) * sizeof(int64_t));
     g->rec = arena_alloc(A, (size_t)(8 * n + 8) * sizeof(double));
     int64_t *fill = arena_alloc(A, (size_t)ncell * sizeof(int64_t));
-    if (!g->cstart || !cid || !g->px || !g->sv_h || !g->pid || !g->rec || !fill)
+    if (!g->cstart || !cid || !g->sv_h || !g->pid || !g->rec || !fill)
         return -1;
-    g->py = g->px + n;
-    g->pz = g->py + n;
-    g->pr = g->pz + n;
-    g->pv = g->pr + n;
-    g->pa = g->pv + n;
     g->sv_l = g->sv_h + (n + 1);
     g->sa_h = g->sv_l + (n + 1);
     g->sa_l = g->sa_h + (n + 1);
@@ -684,20 +677,14 @@ static int grid_build(grid_t *g, const double *y, const double *r, const int64_t
         int64_t s = fill[cid[i]]++;
         const double *p = y + 3 * idx[i];
         double ri = r[idx[i]];
-        g->px[s] = p[0];
-        g->py[s] = p[1];
-        g->pz[s] = p[2];
-        g->pr[s] = ri;
-        g->pid[s] = idx[i];
-        g->pv[s] = (4.0 / 3.0 * PI) * (ri * ri * ri);
-        g->pa[s] = (4.0 * PI) * (ri * ri);
         double *rc = g->rec + 8 * s;
         rc[0] = p[0];
         rc[1] = p[1];
         rc[2] = p[2];
         rc[3] = ri;
-        rc[4] = g->pv[s];
-        rc[5] = g->pa[s];
+        rc[4] = (4.0 / 3.0 * PI) * (ri * ri * ri);
+        rc[5] = (4.0 * PI) * (ri * ri);
+        g->pid[s] = idx[i];
         rc[6] = 1.0 / ri;
         rc[7] = ri * ri * ri;
     }
@@ -705,12 +692,13 @@ static int grid_build(grid_t *g, const double *y, const double *r, const int64_t
     double vh = 0.0, vl = 0.0, ah = 0.0, al = 0.0;
     g->sv_h[0] = g->sv_l[0] = g->sa_h[0] = g->sa_l[0] = 0.0;
     for (int64_t i = 0; i < n; ++i) {
-        double s = vh + g->pv[i], bb = s - vh;
-        vl += (vh - (s - bb)) + (g->pv[i] - bb);
+        double pv = g->rec[8 * i + 4], pa = g->rec[8 * i + 5];
+        double s = vh + pv, bb = s - vh;
+        vl += (vh - (s - bb)) + (pv - bb);
         vh = s;
-        s = ah + g->pa[i];
+        s = ah + pa;
         bb = s - ah;
-        al += (ah - (s - bb)) + (g->pa[i] - bb);
+        al += (ah - (s - bb)) + (pa - bb);
         ah = s;
         g->sv_h[i + 1] = vh;
         g->sv_l[i + 1] = vl;
@@ -1135,8 +1123,9 @@ static void ring_scan(const grid_t *g, const int64_t ci[3], int64_t k, const dou
                 if (z0 > z1)
                     continue;
                 for (int64_t j = cs[z0]; j < cs[z1 + 1]; ++j) {
-                    double dx = g->px[j] - p[0], dy = g->py[j] - p[1], dz = g->pz[j] - p[2];
-                    double gap = sqrt(dx * dx + dy * dy + dz * dz) - g->pr[j];
+                    const double *rj = g->rec + 8 * j;
+                    double dx = rj[0] - p[0], dy = rj[1] - p[1], dz = rj[2] - p[2];
+                    double gap = sqrt(dx * dx + dy * dy + dz * dz) - rj[3];
                     if (pick) {
                         if (gap <= limit && g->pid[j] < *best)
                             *best = g->pid[j];

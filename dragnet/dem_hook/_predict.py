@@ -286,7 +286,7 @@ def predict_drag(
         gnorm = np.full(n, gn)
         zero = np.full(n, gn == 0.0)
         flow = -g  # fluid flows down the gradient and drags the particles with it
-        unit = flow / (gn if gn > 0 else 1.0) + 0.0  # + 0.0: no -0.0
+        unit = np.broadcast_to(flow / (gn if gn > 0 else 1.0) + 0.0, (n, 3))  # + 0.0: no -0.0
     else:
         gnorm = np.linalg.norm(g, axis=1)
         flow = -g
@@ -353,19 +353,19 @@ def predict_drag(
             raise ValueError(f"model.predict returned a non-finite drag (first: particle {i})")
         f_small[use_net] = pred
     timings["network"] = time.perf_counter() - t2
-    forces[si] = (f_small * gnorm[si] * side**3)[:, None] * (unit if g.ndim == 1 else unit[si])
+    forces[si] = (f_small * gnorm[si] * side**3)[:, None] * unit[si]
 
     # ---------------------------------------------------------------- large particles
     # CGM-S of the own box: the part of the own surface inside it over all surface inside it
     # (the whole sphere for the packing-name boxes, which hold their centre sphere)
     side_l = bl.box_size
     _check_surface(bl, li, r)
-    forces[li] = (bl.cgm_s * gnorm[li] * side_l**3)[:, None] * (unit if g.ndim == 1 else unit[li])
+    forces[li] = (bl.cgm_s * gnorm[li] * side_l**3)[:, None] * unit[li]
     if not np.all(np.isfinite(forces)):
         i = int(np.flatnonzero(~np.all(np.isfinite(forces), axis=1))[0])
-        gi = g if g.ndim == 1 else g[i]
         raise ValueError(
-            f"non-finite drag on particle {i} (pressure gradient {gi.tolist()} Pa/m, radius "
+            f"non-finite drag on particle {i} (pressure gradient "
+            f"{np.broadcast_to(g, (n, 3))[i].tolist()} Pa/m, radius "
             f"{float(r[i])!r} m)"
         )
     timings["total"] = time.perf_counter() - t0
