@@ -50,12 +50,36 @@ def main(argv=None) -> int:
     ap.add_argument("--cases", nargs="+", help="labels of CASES to run (default: all)")
     ap.add_argument("--split", action="store_true", help="pressure/viscous, near/far split")
     ap.add_argument("--near", type=float, default=0.3, help="near-contact radius / R")
+    ap.add_argument(
+        "--set",
+        nargs="+",
+        default=[],
+        metavar="FIELD=VALUE",
+        help="production's MeshParams with these fields replaced (e.g. growth=0.5)",
+    )
+    ap.add_argument(
+        "--h-large",
+        nargs="+",
+        default=[],
+        metavar="PACKING=FACTOR",
+        help="factor on h_large per packing instead of production's (e.g. SC=0.5 BCC=0.5)",
+    )
     args = ap.parse_args(argv)
 
     from dragnet.stokes import StokesParams, solve_mesh
     from dragnet.unitcells import RESOLUTIONS, UnitCell, mesh_cell
 
     base = RESOLUTIONS["production"]
+    if args.h_large:
+        factors = dict(base.packing_h_large)
+        for item in args.h_large:
+            name, _, value = item.partition("=")
+            factors[name.strip().upper()] = float(value)
+        base = replace(base, packing_h_large=tuple(sorted(factors.items())))
+    for item in args.set:
+        name, _, value = item.partition("=")
+        kind = type(getattr(base, name.strip()))
+        base = replace(base, **{name.strip(): kind(value)})
     lines = [
         "# OMP_NUM_THREADS=1 .venv/bin/python benchmarks/surface_balance.py "
         + " ".join(shlex.quote(a) for a in (sys.argv[1:] if argv is None else argv)),

@@ -558,6 +558,54 @@ def test_out_of_range_policies():
     assert info.n_out_of_range == 0 and info.n_network == 1
 
 
+def test_particles_without_gradient_are_not_counted_or_checked():
+    # out-of-range counts, the "raise" policy and the box-surface check concern particles
+    # that get a force; a zero gradient gives none whatever the box holds
+    cell = UnitCell.from_params("FCC", d=5e-4, center=(0.005, 0.005, 0.005))
+    x, r, i = lattice_assembly(cell)
+    f = cell_vector(cell)
+    lo, hi = f - 1.0, f + 1.0
+    k = FEATURE_NAMES.index("porosity")
+    hi[k] = f[k] - 0.05  # the small particle is out of range
+    X, R = np.vstack([x, x + (1.0, 0, 0)]), np.r_[r, r]
+    G = np.zeros((len(X), 3))
+    G[len(x) :] = (0.0, -10.0, 0.0)  # only the far copy is driven
+    model = LinearModel(lo, hi)
+    F, info = predict_drag(X, R, G, model=model, box_size="FCC", return_info=True)
+    assert info.n_out_of_range == 1 and info.out_of_range["porosity"] == 1
+    assert not F[: len(x)].any() and F[len(x) + i, 1] > 0
+    with pytest.raises(ValueError, match=r"^1 small particle\(s\) out of the model's range"):
+        predict_drag(X, R, G, model=model, box_size="FCC", out_of_range="raise")
+    G[:] = 0.0  # nothing driven: nothing out of range, nothing to refuse
+    F, info = predict_drag(
+        X, R, G, model=model, box_size="FCC", out_of_range="raise", return_info=True
+    )
+    assert info.n_out_of_range == 0 and not F.any()
+    # a box inside a large sphere has no CGM-S, which matters only with a gradient
+    assert not predict_drag(X, R, G, model=model, box_size=1e-3).any()
+    with pytest.raises(ValueError, match="lies inside a sphere"):
+        predict_drag(X, R, (0, -1.0, 0), model=model, box_size=1e-3)
+
+
+def test_small_and_targets_take_masks_or_indices_only():
+    cell = UnitCell.from_params("SC", d=1e-3, center=(0.006, 0.0045, 0.0055))
+    x, r, i = lattice_assembly(cell)
+    model = LinearModel()
+    mask = r < 0.5 * r.max()
+    ref = predict_drag(x, r, (0, -5.0, 0), model=model, small=mask)
+    np.testing.assert_array_equal(
+        predict_drag(x, r, (0, -5.0, 0), model=model, small=np.flatnonzero(mask)), ref
+    )
+    for key in ("small", "targets"):
+        # a 0/1 integer mask would pick particles 0 and 1 as indices
+        with pytest.raises(ValueError, match=f"{key} holds {len(r)} integers, all 0 or 1"):
+            predict_drag(x, r, (0, -5.0, 0), model=model, **{key: mask.astype(int)})
+        with pytest.raises(ValueError, match=rf"{key} indices must be in \[0, {len(r)}\)"):
+            predict_drag(x, r, (0, -5.0, 0), model=model, **{key: [-1]})
+        with pytest.raises(ValueError, match=f"{key} must be a boolean mask or 1-D integer"):
+            predict_drag(x, r, (0, -5.0, 0), model=model, **{key: [0.5]})
+
+
 def test_small_without_large_particle():
     x = np.array([[0.0, 0.0, 0.0], [0.01, 0.0, 0.0]])
     r = np.array([1e-4, 2e-4])

@@ -118,6 +118,12 @@ def test_drag_coupling_adapter(tmp_path):
                 out["erase_err"] = str(e)
             out["dyn_erased"] = cp.dynamic_ids.tolist()
             out["live"] = [bb.id for bb in O.bodies]
+            try:  # a mask is not ids: int(True) would be body 1
+                cp.erase(np.array([True, False]))
+                out["mask_err"] = ""
+            except ValueError as e:
+                out["mask_err"] = str(e)
+            out["live_after_mask"] = [bb.id for bb in O.bodies]
             cp.uninstall()
             out["n_engines"] = len(O.engines)
             out["t"] = O.time
@@ -155,6 +161,7 @@ def test_drag_coupling_adapter(tmp_path):
     # ids that are not live bodies are named (YADE itself segfaults on erase(-1)); d is erased
     assert s["erase_err"] == "cannot erase bodies [-1, 99, 2]: no such bodies in the scene"
     assert s["dyn_erased"] == [0] and s["live"] == [0]
+    assert "integer body ids, got bool" in s["mask_err"] and s["live_after_mask"] == [0]
     assert s["n_engines"] == 2
     assert s["ff_same"] and "FluidForces arguments ['mu']" in s["ff_err"]
 

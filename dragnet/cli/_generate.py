@@ -98,7 +98,8 @@ def register(subparsers) -> argparse.ArgumentParser:
         "--symmetry",
         action="store_true",
         help="solve a cell whose small sphere is centred on x = L/2 or z = L/2 on the part "
-        "those mirror planes leave (3-4 times faster on one plane, 7-10 on both; the "
+        "those mirror planes leave (the same case: 2.2-2.4 times faster, "
+        "benchmarks/results/mirror_vs_whole.txt; the "
         "record's 'mirror' says what was used, and a re-run counts records solved either way "
         "as done); cell mode only",
     )

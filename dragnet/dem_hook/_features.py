@@ -229,6 +229,36 @@ def _positions_radii(positions, radii) -> tuple[np.ndarray, np.ndarray]:
     return x, r
 
 
+def _mask_or_indices(value, n: int, what: str) -> np.ndarray:
+    """A boolean mask (n,) from a boolean mask or 1-D integer indices in [0, n).
+
+    An integer array of length n holding only 0 and 1 with repeats is refused: it is almost
+    surely a 0/1 mask (``(r < x).astype(int)``), which as indices would pick particles 0 and 1.
+    """
+    v = np.asarray(value)
+    if v.size == 0 and v.dtype != bool:  # [] is float64: none
+        return np.zeros(n, dtype=bool)
+    if v.dtype == bool:
+        if v.shape != (n,):
+            raise ValueError(f"{what} mask must have shape ({n},), got shape {v.shape}")
+        return v.copy()
+    if not np.issubdtype(v.dtype, np.integer) or v.ndim != 1:
+        raise ValueError(
+            f"{what} must be a boolean mask or 1-D integer indices, got {v.dtype} "
+            f"of shape {v.shape}"
+        )
+    if v.min() < 0 or v.max() >= n:
+        raise ValueError(f"{what} indices must be in [0, {n}), got {int(v.min())}..{int(v.max())}")
+    if n > 2 and len(v) == n and v.max() <= 1 and len(np.unique(v)) < n:
+        raise ValueError(
+            f"{what} holds {n} integers, all 0 or 1: a 0/1 mask, not indices? Pass a boolean "
+            f"mask (e.g. .astype(bool)) or the indices (np.flatnonzero)"
+        )
+    out = np.zeros(n, dtype=bool)
+    out[v] = True
+    return out
+
+
 def small_mask(radii, small=None, small_threshold: float = 0.5) -> np.ndarray:
     """Which particles are small (get the network's drag).
 
@@ -247,22 +277,7 @@ def small_mask(radii, small=None, small_threshold: float = 0.5) -> np.ndarray:
     r = np.asarray(radii, dtype=np.float64)
     n = len(r)
     if small is not None:
-        s = np.asarray(small)
-        if s.size == 0 and s.dtype != bool:  # [] is float64: no small particle
-            return np.zeros(n, dtype=bool)
-        if s.dtype == bool:
-            if s.shape != (n,):
-                raise ValueError(f"small mask must have shape ({n},), got shape {s.shape}")
-            return s.copy()
-        if not np.issubdtype(s.dtype, np.integer):
-            raise ValueError(f"small must be a boolean mask or integer indices, got {s.dtype}")
-        if s.size and (s.min() < -n or s.max() >= n):
-            raise ValueError(
-                f"small indices must be in [0, {n}), got {int(s.min())}..{int(s.max())}"
-            )
-        out = np.zeros(n, dtype=bool)
-        out[s] = True
-        return out
+        return _mask_or_indices(small, n, "small")
     t = float(small_threshold)
     if not (math.isfinite(t) and 0 < t <= 1):
         raise ValueError(f"small_threshold={small_threshold!r} must be in (0, 1]")

@@ -14,7 +14,7 @@ from functools import lru_cache
 
 import numpy as np
 
-from ._features import _boxes_pair, _positions_radii, small_mask
+from ._features import _boxes_pair, _mask_or_indices, _positions_radii, small_mask
 
 __all__ = [
     "OUT_OF_RANGE_POLICIES",
@@ -43,7 +43,9 @@ class DragInfo:
         (large).
     n_out_of_range : int
         Small particles with at least one input outside the training range (tolerance
-        included); they got CGM-S (``"cgm_s"``) or clipped inputs (``"clip"``).
+        included); they got CGM-S (``"cgm_s"``) or clipped inputs (``"clip"``). This count,
+        ``out_of_range`` and ``n_no_large`` leave out the particles whose pressure gradient is
+        zero: they get no force whatever their inputs.
     out_of_range : dict of str to int
         Per input name, the small particles (with a large neighbour) for which it is out of
         range.
@@ -112,20 +114,7 @@ def _gradient(pressure_gradient, n: int) -> np.ndarray:
 def _targets(targets, n: int) -> np.ndarray:
     if targets is None:
         return np.ones(n, dtype=bool)
-    t = np.asarray(targets)
-    if t.size == 0 and t.dtype != bool:  # [] is float64: no target
-        return np.zeros(n, dtype=bool)
-    if t.dtype == bool:
-        if t.shape != (n,):
-            raise ValueError(f"targets mask must have shape ({n},), got shape {t.shape}")
-        return t
-    if not np.issubdtype(t.dtype, np.integer) or t.ndim != 1:
-        raise ValueError(f"targets must be a boolean mask or 1-D integer indices, got {t.dtype}")
-    if t.size and (t.min() < 0 or t.max() >= n):
-        raise ValueError(f"targets indices must be in [0, {n}), got {int(t.min())}..{int(t.max())}")
-    out = np.zeros(n, dtype=bool)
-    out[t] = True
-    return out
+    return _mask_or_indices(targets, n, "targets")
 
 
 def _check_surface(bv, idx, r, rows=None) -> None:
@@ -316,11 +305,16 @@ def predict_drag(
     # a NaN input fails both comparisons: out of range
     bad = ~((X >= in_lo - pad) & (X <= in_hi + pad))
     bad &= has[:, None]
-    per_feature = {nm: int(c) for nm, c in zip(names, bad.sum(axis=0), strict=True)}
     row_bad = bad.any(axis=1) | ~has  # no large particle: d/D and offsets undefined
-    # a particle without gradient gets no force whatever its inputs: nothing to refuse
-    if out_of_range == "raise" and np.any(row_bad & ~zero[si]):
-        i = int(np.flatnonzero(row_bad & ~zero[si])[0])
+    # a particle without gradient gets no force whatever its inputs: nothing to refuse or
+    # count
+    live = ~zero[si]
+    counted = row_bad & live
+    per_feature = {
+        nm: int(c) for nm, c in zip(names, (bad & live[:, None]).sum(axis=0), strict=True)
+    }
+    if out_of_range == "raise" and np.any(counted):
+        i = int(np.flatnonzero(counted)[0])
         k = int(np.argmax(bad[i]))
         what = (
             "has no large particle in the assembly"
@@ -329,7 +323,7 @@ def predict_drag(
             f"[{float(in_lo[k])!r}, {float(in_hi[k])!r}] (tolerance {tol} of the span)"
         )
         raise ValueError(
-            f"{int(row_bad.sum())} small particle(s) out of the model's range; first: "
+            f"{int(counted.sum())} small particle(s) out of the model's range; first: "
             f"particle {int(si[i])} {what}; per input: "
             f"{ {k: v for k, v in per_feature.items() if v} }"
         )
@@ -339,7 +333,7 @@ def predict_drag(
         np.minimum(X, in_hi, out=X)
     else:
         use_net = ~row_bad
-    fallback = ~use_net & ~zero[si]  # particles without gradient get no force: nothing to check
+    fallback = ~use_net & live  # particles without gradient get no force: nothing to check
     _check_surface(bv, si[fallback], r, rows=fallback)
     with np.errstate(divide="ignore", invalid="ignore"):  # rows without surface use the net
         f_small = np.array(bv.cgm_s, dtype=np.float64)  # CGM-S fallback
@@ -353,14 +347,18 @@ def predict_drag(
             raise ValueError(f"model.predict returned a non-finite drag (first: particle {i})")
         f_small[use_net] = pred
     timings["network"] = time.perf_counter() - t2
+    f_small[~live] = 0.0  # no gradient, no force (its CGM-S may be 0 / 0)
     forces[si] = (f_small * gnorm[si] * side**3)[:, None] * unit[si]
 
     # ---------------------------------------------------------------- large particles
     # CGM-S of the own box: the part of the own surface inside it over all surface inside it
     # (the whole sphere for the packing-name boxes, which hold their centre sphere)
     side_l = bl.box_size
-    _check_surface(bl, li, r)
-    forces[li] = (bl.cgm_s * gnorm[li] * side_l**3)[:, None] * unit[li]
+    live_l = ~zero[li]
+    _check_surface(bl, li[live_l], r, rows=live_l)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        f_large = np.where(live_l, bl.cgm_s, 0.0)  # no gradient, no force
+    forces[li] = (f_large * gnorm[li] * side_l**3)[:, None] * unit[li]
     if not np.all(np.isfinite(forces)):
         i = int(np.flatnonzero(~np.all(np.isfinite(forces), axis=1))[0])
         raise ValueError(
@@ -376,9 +374,9 @@ def predict_drag(
         n_particles=n,
         n_small=len(si),
         n_large=len(li),
-        n_out_of_range=int(row_bad.sum()),
+        n_out_of_range=int(counted.sum()),
         out_of_range=per_feature,
-        n_no_large=int((~has).sum()),
+        n_no_large=int((~has & live).sum()),
         n_network=n_net,
         box_size=(float(sides.min()), float(sides.max())) if len(sides) else (math.nan, math.nan),
         timings=timings,

@@ -245,7 +245,14 @@ class DragCoupling:
         Raises ``ValueError`` naming the ids that are not bodies of the scene (the others are
         erased).
         """
-        ids = list(dict.fromkeys(int(i) for i in ids))  # each id once
+        a = np.asarray(list(ids) if not isinstance(ids, np.ndarray) else ids)
+        if a.size and (a.dtype == bool or not np.issubdtype(a.dtype, np.integer)):
+            # int(True) is body 1: a mask passed as ids would erase bodies 0 and 1
+            raise ValueError(
+                f"erase() takes integer body ids, got {a.dtype} values "
+                "(for a boolean mask pass np.flatnonzero(mask))"
+            )
+        ids = list(dict.fromkeys(int(i) for i in a.ravel()))  # each id once
         if not ids:
             return
         o = self._yade.O
