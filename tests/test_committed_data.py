@@ -191,7 +191,8 @@ def test_the_recomputed_records_use_the_current_production_setting():
     reason="unmet target of the Stokes issue: the surface-integral balance of the committed "
     "(production) solves is SC 0.58-1.14 %, BCC 0.64-0.78 %, FCC 0.22-0.24 %, converging "
     "~O(h) with the skeleton mesh (README, benchmarks/results/surface_balance.txt); the "
-    "variational forces balance to <= 3.5e-5",
+    "variational forces balance to <= 3.5e-5. production-next meets it on the skeleton cells "
+    "(test_stokes.py); its SC and BCC datasets are being recomputed (data/sweeps/*-v3)",
 )
 def test_surface_integral_balance_meets_the_half_percent_target():
     worst = max(r["balance_error"] for r in _rows("table51.csv") + _rows("random_holdout.csv"))

@@ -216,9 +216,21 @@ _FAST = MeshParams(
 _PRODUCTION = replace(
     _FAST, packing_scale=(("SC", 1 / 1.2), ("FCC", 1 / 1.2)), packing_h_large=(("FCC", 0.5),)
 )
+#: ``production-next``: ``production`` with ``h_large`` x 0.5 on SC and x 0.6 on BCC (FCC
+#: unchanged), the candidate successor whose datasets are being recomputed
+#: (``data/sweeps/*-v3``, SC and BCC only; ``scripts/recompute_production_next.sh``).
+#: Refining the large spheres' mesh alone (``benchmarks/skeleton_resolution.py``,
+#: ``benchmarks/results/skeleton_resolution.txt``) showed the ``production`` SC small-sphere
+#: drags 0.5-1.4 % low, an error that the geometrically similar levels of the convergence study
+#: miss (it cancels against the small sphere's); and the surface-integral balance of the
+#: skeleton-only cells is 0.39 % (SC) and 0.32 % (BCC) at these factors against 1.09 % and
+#: 0.73 % (``benchmarks/results/surface_balance_h_large.txt``; grid cases with a small sphere
+#: reach ~1.05x their skeleton's). Cost: SC ~2.5x the unknowns (521k), BCC ~1.7x.
+_PRODUCTION_NEXT = replace(_PRODUCTION, packing_h_large=(("BCC", 0.6), ("FCC", 0.5), ("SC", 0.5)))
 RESOLUTIONS = {
     "coarse": _PRODUCTION_V1.refined(1.6),
     "production": _PRODUCTION,
+    "production-next": _PRODUCTION_NEXT,
     "fine": _PRODUCTION_V1.refined(0.6),
     "fast": _FAST,
     "production-v1": _PRODUCTION_V1,
