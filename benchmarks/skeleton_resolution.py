@@ -9,7 +9,8 @@ of that study. Per case and factor it prints the small-sphere drag (variational,
 change from the production drag, the surface-integral balance error, the permeability, dofs
 and wall time; then the observed order in ``h_large`` of the three finest factors, the
 extrapolated drag and the error of each factor against it (the skeleton part of the
-discretisation error, which the convergence study's estimate misses).
+discretisation error, which the convergence study's estimate misses) where the sequence
+converges monotonically at an observed order, else each factor's change to the finest one.
 
 Each solve is appended to ``--jsonl`` (one line per case and factor, written whole and
 flushed), and a rerun skips those already there: resumable.
@@ -50,6 +51,32 @@ def _mesh_params(packing: str, factor: float):
     return replace(base, packing_h_large=tuple(sorted(f.items())))
 
 
+def _base_key() -> dict:
+    """The production settings the factors apply to (a row of other settings is not reused)."""
+    import dataclasses
+
+    from dragnet.unitcells import RESOLUTIONS
+
+    return json.loads(json.dumps(dataclasses.asdict(RESOLUTIONS["production"])))
+
+
+def grid_cases(ids) -> list[tuple]:
+    """(name, packing, d, pos) of Table 5.1 cases of ``data/table51.csv`` by case id."""
+    import csv
+
+    with open(ROOT / "data" / "table51.csv", newline="") as f:
+        rows = {r["case_id"]: r for r in csv.DictReader(f)}
+    out = []
+    for cid in ids:
+        if cid not in rows:
+            raise SystemExit(f"--grid-cases: {cid!r} is not a case of data/table51.csv")
+        r = rows[cid]
+        out.append(
+            (cid, r["packing"], float(r["d"]), (float(r["x"]), float(r["y"]), float(r["z"])))
+        )
+    return out
+
+
 def solve_one(name: str, packing: str, d: float, pos, factor: float) -> dict:
     """One case at one h_large factor (the cell as the convergence study builds it)."""
     from dragnet.stokes import StokesParams, solve
@@ -75,24 +102,50 @@ def solve_one(name: str, packing: str, d: float, pos, factor: float) -> dict:
         "solver": res.solver.kind,
         "wall_time_s": time.perf_counter() - t0,
         "date": datetime.date.today().isoformat(),
+        "base": _base_key(),
     }
 
 
 def _load(path: Path) -> list[dict]:
+    """Rows of ``path`` at the current production settings (rows without ``base`` predate the
+    key and were computed at the production of 2026-12-21, which it is checked against)."""
     if not path.exists():
         return []
+    base = _base_key()
     rows = []
     for line in path.read_text().splitlines():
         try:
-            rows.append(json.loads(line))
+            row = json.loads(line)
         except json.JSONDecodeError:  # a line cut by a crash: solved again
             continue
+        if row.get("base", _BASE_20261221) == base:
+            rows.append(row)
     return rows
+
+
+#: production's settings when the first rows were written (they carry no ``base``)
+_BASE_20261221 = {
+    "order": 2,
+    "h_bulk": 0.15,
+    "h_large": 0.06,
+    "small_n": 8.0,
+    "growth": 0.35,
+    "gap_n": 0.5,
+    "gap_n_small": 2.0,
+    "h_min": 0.01,
+    "scale": 1.0,
+    "algorithm3d": 1,
+    "threads": 1,
+    "algorithm2d": 5,
+    "lc_integration_precision": 0.001,
+    "packing_scale": [["SC", 1 / 1.2], ["FCC", 1 / 1.2]],
+    "packing_h_large": [["FCC", 0.5]],
+}
 
 
 def report(rows: list[dict], header: list[str]) -> list[str]:
     """The table and, per case with three factors below 1, the extrapolation in h_large."""
-    from dragnet.stokes._convergence import ORDER_RANGE, _extrapolate
+    from dragnet.stokes._convergence import ORDER_RANGE, SAFETY_OBSERVED, _extrapolate
 
     lines = list(header)
     lines.append(
@@ -102,7 +155,8 @@ def report(rows: list[dict], header: list[str]) -> list[str]:
     by_case: dict[str, dict[float, dict]] = {}
     for r in rows:
         by_case.setdefault(r["name"], {})[r["factor"]] = r
-    order = [c[0] for c in CASES if c[0] in by_case]
+    known = [c[0] for c in CASES]
+    order = [c for c in known if c in by_case] + sorted(c for c in by_case if c not in known)
     summary = []
     for name in order:
         lv = by_case[name]
@@ -117,24 +171,45 @@ def report(rows: list[dict], header: list[str]) -> list[str]:
             )
         fs = sorted(lv, reverse=True)
         if len(fs) >= 3:
+            finest = lv[fs[-1]]["drag"]
             f1, f2, f3 = fs[-3:]
             d1, d2, d3 = (lv[f]["drag"] for f in (f1, f2, f3))
             p, pe, behaviour, d_inf = _extrapolate(d1, d2, d3, f1 / f2, f2 / f3, 2.0, *ORDER_RANGE)
-            errs = {f: abs(lv[f]["drag"] / d_inf - 1) for f in fs}
-            lines.append(
-                f"    order in h_large {p:.2f} (used {pe:.2f}; {behaviour}), extrapolated "
-                f"{d_inf:.6e}; error: "
-                + ", ".join(f"{100 * e:.2f}% (x{f:.2f})" for f, e in errs.items())
+            # Richardson only on a monotone, converging sequence with an observed order in
+            # range; otherwise (the drag rising then falling by a few 0.1 %) an assumed order
+            # extrapolates noise: report the change to the finest level instead
+            usable = behaviour == "converging" and pe == p
+            diffs = ", ".join(
+                f"{100 * (lv[f]['drag'] / finest - 1):+.2f}% (x{f:.2f})" for f in fs[:-1]
             )
-            if 1.0 in errs:
-                summary.append((name, errs[1.0]))
+            if usable:
+                errs = {f: abs(lv[f]["drag"] / d_inf - 1) for f in fs}
+                lines.append(
+                    f"    order in h_large {p:.2f} ({behaviour}), extrapolated {d_inf:.6e}; "
+                    f"error / GCI (x{SAFETY_OBSERVED:g}): "
+                    + ", ".join(
+                        f"{100 * e:.2f} / {100 * SAFETY_OBSERVED * e:.2f}% (x{f:.2f})"
+                        for f, e in errs.items()
+                    )
+                )
+                if 1.0 in errs:
+                    summary.append((name, errs[1.0], True))
+            else:
+                lines.append(
+                    f"    no usable order ({behaviour}, observed {p:.2f}): change to the finest "
+                    f"level x{fs[-1]:.2f}: {diffs}"
+                )
+                if 1.0 in lv:
+                    summary.append((name, abs(lv[1.0]["drag"] / finest - 1), False))
     if summary:
-        e = [v for _, v in summary]
+        e = [t[1] for t in summary]
+        rough = [t[0] for t in summary if not t[2]]
         lines.append(
-            "skeleton part of the production drag's error: median "
-            f"{100 * statistics.median(e):.2f} %, "
+            "skeleton part of the production drag's error (extrapolated, or the change to the "
+            f"finest level where no order is usable): median {100 * statistics.median(e):.2f} %, "
             f"worst {100 * max(e):.2f} % ({max(summary, key=lambda t: t[1])[0]}) over "
             f"{len(e)} cases"
+            + (f"; change to the finest level: {', '.join(rough)}" if rough else "")
         )
     return lines
 
@@ -143,6 +218,13 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
     ap.add_argument(
         "--cases", nargs="+", help="names of convergence_study.CASES (default: the SC and BCC ones)"
+    )
+    ap.add_argument(
+        "--grid-cases",
+        nargs="+",
+        default=[],
+        metavar="CASE_ID",
+        help="also these data/table51.csv cases (solved on the whole cell)",
     )
     ap.add_argument("--factors", type=float, nargs="+", default=[0.8, 0.6, 0.45])
     ap.add_argument(
@@ -158,7 +240,11 @@ def main(argv=None) -> int:
     for n in args.cases or []:
         if n not in names:
             raise SystemExit(f"--cases: {n!r} is not one of {names}")
-    cases = [c for c in CASES if (c[0] in args.cases if args.cases else c[1] in ("SC", "BCC"))]
+    if args.grid_cases and not args.cases:
+        cases = []
+    else:
+        cases = [c for c in CASES if (c[0] in args.cases if args.cases else c[1] in ("SC", "BCC"))]
+    cases += grid_cases(args.grid_cases)
     factors = [1.0, *sorted({f for f in args.factors if f != 1.0}, reverse=True)]
     done = {(r["name"], r["factor"]) for r in _load(args.jsonl)}
     if not args.report_only:
@@ -179,7 +265,7 @@ def main(argv=None) -> int:
                     flush=True,
                 )
     wanted = {c[0] for c in cases}
-    rows = [r for r in _load(args.jsonl) if r["name"] in wanted]
+    rows = [r for r in _load(args.jsonl) if r["name"] in wanted or args.report_only]
     header = [
         "# OMP_NUM_THREADS=1 .venv/bin/python benchmarks/skeleton_resolution.py "
         + " ".join(shlex.quote(a) for a in (sys.argv[1:] if argv is None else argv)),

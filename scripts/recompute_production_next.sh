@@ -1,9 +1,13 @@
 #!/bin/sh
 # Recompute the SC and BCC cases of the three datasets at the `production-next` mesh setting
 # (FCC is meshed as at `production`: its records stand). Resumable: every sweep skips the
-# cases already recorded, so rerun this script until `--status` reports all of them done.
-#   scripts/recompute_production_next.sh            # solve (2 workers)
-#   scripts/recompute_production_next.sh --status    # progress only, solves nothing
+# cases already recorded, so rerun this script until `--status` reports all of them done
+# (a failed case stays failed on a rerun: pass --retry-failed to solve it again).
+#   scripts/recompute_production_next.sh                  # solve (2 workers; WORKERS=1 for one)
+#   scripts/recompute_production_next.sh --status         # progress only, solves nothing
+#   scripts/recompute_production_next.sh --retry-failed   # also the cases that failed
+# Exit 1 (some case failed, or --status: not complete) goes on to the next set; any other
+# code (stopped by a signal, another sweep holds the folder, bad input) stops the script.
 # Order: BCC first (fast), then the SC grid (shuffled, so that a partial sweep covers the whole
 # range), then the SC hold-out and selection cases. Seeds as for the v2 sets (data/README.md):
 # `--random 300 --packing all --seed 1` drew SC with seed 1 and BCC with seed 2, the selection
@@ -13,7 +17,11 @@ extra="$*"
 G=".venv/bin/dragnet generate --clearance 2e-5 --resolution production-next --workers ${WORKERS:-2}"
 # shellcheck disable=SC2086
 rc=0
-run() { $G "$@" $extra || rc=1; }  # go on to the next set; exit 1 at the end
+run() {
+    $G "$@" $extra
+    code=$?
+    if [ "$code" -eq 1 ]; then rc=1; elif [ "$code" -ne 0 ]; then exit "$code"; fi
+}
 run --grid BCC --shuffle --seed 0 --out data/sweeps/table51-v3 --symmetry
 run --random 100 --packing BCC --seed 2 --out data/sweeps/random_holdout-v3
 run --random 50 --packing BCC --seed 12 --out data/sweeps/random_select-v3

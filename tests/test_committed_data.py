@@ -186,6 +186,30 @@ def test_the_recomputed_records_use_the_current_production_setting():
             _assert_name_denotes("production", rec["mesh_params"], rec["packing"])
 
 
+def test_the_records_of_the_production_next_recompute_are_sound():
+    # the recompute under way (data/sweeps/*-v3, SC and BCC at production-next; partial until
+    # complete): every record written so far is ok, at that one setting, with variational
+    # forces balanced to solver precision and the surface integral within the 0.5 % target
+    from dragnet.dataset import scan_records
+
+    folders = sorted((DATA / "sweeps").glob("*-v3"))
+    if not folders:
+        pytest.skip("no production-next records are committed")
+    n = 0
+    for folder in folders:
+        good, bad = scan_records(folder)
+        assert not bad, bad
+        for rec in good.values():
+            cid = rec["case_id"]
+            assert rec["status"] == "ok", (cid, rec["error"])
+            assert rec["resolution"] == "production-next" and rec["packing"] in ("SC", "BCC"), cid
+            _assert_name_denotes("production-next", rec["mesh_params"], rec["packing"])
+            assert rec["balance_error_variational"] < 1e-4, cid
+            assert rec["balance_error"] <= 0.005, (cid, rec["balance_error"])
+            n += 1
+    assert n > 0
+
+
 @pytest.mark.xfail(
     strict=True,
     reason="unmet target of the Stokes issue: the surface-integral balance of the committed "

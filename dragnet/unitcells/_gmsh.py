@@ -220,12 +220,14 @@ _PRODUCTION = replace(
 #: unchanged), the candidate successor whose datasets are being recomputed
 #: (``data/sweeps/*-v3``, SC and BCC only; ``scripts/recompute_production_next.sh``).
 #: Refining the large spheres' mesh alone (``benchmarks/skeleton_resolution.py``,
-#: ``benchmarks/results/skeleton_resolution.txt``) showed the ``production`` SC small-sphere
-#: drags 0.5-1.4 % low, an error that the geometrically similar levels of the convergence study
-#: miss (it cancels against the small sphere's); and the surface-integral balance of the
+#: ``benchmarks/results/skeleton_resolution.txt``) showed the ``production`` small-sphere
+#: drags low by 0.5-1.35 % (SC) and up to 0.84 % (BCC) on the convergence study's cases, and up
+#: to 2.1 % on BCC grid cases (``benchmarks/results/compare_production_next.txt``), an error
+#: that the geometrically similar levels of that study miss (it cancels against the small
+#: sphere's); at these factors it is at most ~0.4 %. The surface-integral balance of the
 #: skeleton-only cells is 0.39 % (SC) and 0.32 % (BCC) at these factors against 1.09 % and
 #: 0.73 % (``benchmarks/results/surface_balance_h_large.txt``; grid cases with a small sphere
-#: reach ~1.05x their skeleton's). Cost: SC ~2.5x the unknowns (521k), BCC ~1.7x.
+#: reach ~1.05x their skeleton's). Cost: about twice the unknowns of a grid case.
 _PRODUCTION_NEXT = replace(_PRODUCTION, packing_h_large=(("BCC", 0.6), ("FCC", 0.5), ("SC", 0.5)))
 RESOLUTIONS = {
     "coarse": _PRODUCTION_V1.refined(1.6),
