@@ -358,6 +358,29 @@ def test_direct_solver_options_reach_mumps_in_and_out_of_core(coarse_results, ou
     assert res.solver.residual < 1e-12
 
 
+@pytest.mark.parametrize("out_of_core_dofs", [0, 10**9])
+def test_block_low_rank_factors_are_recorded_and_close(coarse_results, out_of_core_dofs):
+    # MUMPS's block low-rank factorisation (icntl_35, tolerance cntl_7; the datasets' sweeps
+    # may use it for speed): forces within ~the tolerance of the full-rank ones, its residual
+    # of that order, and the solver description says so
+    from petsc4py import PETSc
+
+    cm, ref = coarse_results["SC"]
+    opts = PETSc.Options()
+    opts.setValue("dragnet_direct_mat_mumps_icntl_35", 2)
+    opts.setValue("dragnet_direct_mat_mumps_cntl_7", 1e-8)
+    try:
+        res = solve_mesh(cm, StokesParams(solver="direct", out_of_core_dofs=out_of_core_dofs))
+    finally:
+        opts.delValue("dragnet_direct_mat_mumps_icntl_35")
+        opts.delValue("dragnet_direct_mat_mumps_cntl_7")
+    assert res.solver.ksp.endswith(",blr 1e-08)"), res.solver.ksp
+    assert "blr" not in ref.solver.ksp and ref.solver.residual < 1e-12
+    assert 0 < res.solver.residual < 1e-6
+    assert res.small_drag_normalized == pytest.approx(ref.small_drag_normalized, rel=1e-6)
+    assert res.balance_error_variational < 1e-6
+
+
 @pytest.mark.parametrize(
     ("kw", "needle"),
     [

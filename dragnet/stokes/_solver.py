@@ -659,7 +659,14 @@ def _solve_linear(a_form, L_form, a_ufl, bcs, V, Q, mu, dx, kind, params, mpcs):
                 del F  # a live reference would keep the factors (and files) after reset()
             ksp.setFromOptions()
             ksp.solve(b, x)
-            its, desc = 1, "preonly+ldlt(mumps,ooc)" if ooc else "preonly+ldlt(mumps)"
+            parts = ["mumps", "ooc"] if ooc else ["mumps"]
+            F = pc.getFactorMatrix()
+            # block low-rank factors (-dragnet_direct_mat_mumps_icntl_35 1|2|3, tolerance
+            # cntl_7): faster, approximate; the record says so and its residual shows it
+            if F.getMumpsIcntl(35) in (1, 2, 3):
+                parts.append(f"blr {F.getMumpsCntl(7):.0e}")
+            del F
+            its, desc = 1, f"preonly+ldlt({','.join(parts)})"
         else:
             ksp = _ksp_iterative(comm, A, P, params)
             ksp.solve(b, x)
