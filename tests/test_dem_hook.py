@@ -527,13 +527,19 @@ def test_pressure_gradient_per_particle():
     assert not np.any(predict_drag(X, Rr, G3, model=model))
 
 
-def test_out_of_range_policies():
+def _porosity_out_of_range():
+    """An FCC assembly whose small particle's porosity lies above a linear model's range."""
     cell = UnitCell.from_params("FCC", d=5e-4, center=(0.005, 0.005, 0.005))
     x, r, i = lattice_assembly(cell)
     f = cell_vector(cell)
     lo, hi = f - 1.0, f + 1.0
     k = FEATURE_NAMES.index("porosity")
-    hi[k] = f[k] - 0.05  # porosity above the training range
+    hi[k] = f[k] - 0.05
+    return cell, x, r, i, f, lo, hi, k
+
+
+def test_out_of_range_policies():
+    cell, x, r, i, f, lo, hi, k = _porosity_out_of_range()
     g = (0.0, -10.0, 0.0)
     gn = 10.0
     model = LinearModel(lo, hi)
@@ -561,12 +567,7 @@ def test_out_of_range_policies():
 def test_particles_without_gradient_are_not_counted_or_checked():
     # out-of-range counts, the "raise" policy and the box-surface check concern particles
     # that get a force; a zero gradient gives none whatever the box holds
-    cell = UnitCell.from_params("FCC", d=5e-4, center=(0.005, 0.005, 0.005))
-    x, r, i = lattice_assembly(cell)
-    f = cell_vector(cell)
-    lo, hi = f - 1.0, f + 1.0
-    k = FEATURE_NAMES.index("porosity")
-    hi[k] = f[k] - 0.05  # the small particle is out of range
+    _, x, r, i, _, lo, hi, _ = _porosity_out_of_range()
     X, R = np.vstack([x, x + (1.0, 0, 0)]), np.r_[r, r]
     G = np.zeros((len(X), 3))
     G[len(x) :] = (0.0, -10.0, 0.0)  # only the far copy is driven
