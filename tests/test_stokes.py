@@ -484,6 +484,43 @@ def test_analyse_levels_uses_effective_ratios_and_gci():
         richardson(1.0, 0.5, 0.25, 1e6)
 
 
+def test_convergence_study_can_refine_the_skeleton_alone(monkeypatch):
+    # refine="skeleton" scales h_large only (everything else as the base) and uses the
+    # nominal ratios: a drag 2 (1 + 40 h_large²) gives order 2 and the limit 2 exactly
+    import types
+
+    import dragnet.stokes
+    from dragnet.stokes import convergence_study
+    from dragnet.unitcells import RESOLUTIONS
+
+    base = RESOLUTIONS["production"]
+    seen = []
+
+    def fake_solve(cell, mp, params):
+        seen.append(mp)
+        h = mp.h_large
+        return types.SimpleNamespace(
+            mesh=types.SimpleNamespace(n_cells=int(1e3 / h)),  # ~h⁻¹: not h⁻³
+            n_dofs=0,
+            small_drag_normalized=2.0 * (1 + 40.0 * h**2),
+            small_drag_surface_normalized=0.0,
+            balance_error=0.0,
+            timings=types.SimpleNamespace(total=0.0),
+        )
+
+    monkeypatch.setattr(dragnet.stokes, "solve", fake_solve)
+    cell = UnitCell.from_params("SC", **CASES["SC"])
+    st = convergence_study(cell, base, 3, 1.25, 1.0, refine="skeleton")
+    assert [mp.h_large for mp in seen] == pytest.approx([base.h_large / 1.25**k for k in range(3)])
+    assert all(dataclasses.replace(mp, h_large=base.h_large) == base for mp in seen)
+    assert [lv.scale for lv in st.levels] == pytest.approx([1.0, 0.8, 0.64])
+    assert st.ratios == pytest.approx((1.25, 1.25)) and not st.assumed_order
+    assert st.order == pytest.approx(2.0, rel=1e-9)
+    assert st.extrapolated == pytest.approx(2.0, rel=1e-12)
+    with pytest.raises(ValueError, match="refine='mesh' must be 'all' or 'skeleton'"):
+        convergence_study(cell, base, refine="mesh")
+
+
 @pytest.mark.mpi
 def test_serial_and_two_ranks_agree(mpirun):
     # the CLI prints the JSON on rank 0 only; same gmsh mesh (built on rank 0), same direct solve

@@ -39,6 +39,13 @@ def register(subparsers) -> argparse.ArgumentParser:
         help="size factor of the coarsest level relative to --base",
     )
     g.add_argument(
+        "--refine",
+        choices=("all", "skeleton"),
+        default="all",
+        help="all: the whole size field (similar meshes); skeleton: only the large spheres' "
+        "element size h_large, to isolate the skeleton's part of the error",
+    )
+    g.add_argument(
         "--mode",
         choices=("cell", "periodic"),
         default="cell",
@@ -74,12 +81,14 @@ def run(args: argparse.Namespace) -> int:
             args.coarsest,
             StokesParams(mode=args.mode),
             progress=progress,
+            refine=args.refine,
         )
     if not is_root():
         return 0
     rec = {
         **cell_record(cell),
         "mode": args.mode,
+        "refine": args.refine,
         "base": args.base,
         "base_params": dataclasses.asdict(RESOLUTIONS[args.base]),
         "ratio": args.ratio,
@@ -102,9 +111,10 @@ def run(args: argparse.Namespace) -> int:
         + " and ".join(f"{r:.3f}" for r in st.ratios)
         + f", extrapolated normalised drag {st.extrapolated:.6e}"
     )
+    label = "scale" if args.refine == "all" else "h_large x"
     for lv in st.levels:
         print(
-            f"  scale {lv.scale:.3f}: {lv.n_cells} cells, {lv.n_dofs} dofs, drag {lv.drag:.6e}"
+            f"  {label} {lv.scale:.3f}: {lv.n_cells} cells, {lv.n_dofs} dofs, drag {lv.drag:.6e}"
             f", est. error {100 * lv.error_estimate:.2f} % (GCI {100 * lv.gci:.2f} %), "
             f"balance {lv.balance_error:.2e}"
         )

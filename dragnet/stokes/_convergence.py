@@ -15,7 +15,7 @@ import logging
 import math
 import numbers
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 from dragnet.unitcells import RESOLUTIONS, MeshParams, UnitCell
 
@@ -228,13 +228,14 @@ def _extrapolate(f1, f2, f3, r1, r2, fb, lo, hi):
 
 
 def analyse_levels(
-    levels: Sequence[ConvergenceLevel], fallback_order: float = 2.0
+    levels: Sequence[ConvergenceLevel], fallback_order: float = 2.0, ratios=None
 ) -> ConvergenceStudy:
     """Observed order, extrapolation and per-level estimates from solved levels.
 
     Uses the three finest levels (the last three, ordered coarse to fine) and their effective
-    refinement ratios ``(N_k+1 / N_k)^(1/3)`` from the cell counts; the other fields of each
-    level are kept, ``error_estimate`` and ``gci`` recomputed.
+    refinement ratios ``(N_k+1 / N_k)^(1/3)`` from the cell counts, or ``ratios`` (r1, r2)
+    when given (a refinement of part of the mesh, whose cell counts do not grow as h⁻³); the
+    other fields of each level are kept, ``error_estimate`` and ``gci`` recomputed.
     """
     lv = list(levels)
     if len(lv) < 3:
@@ -242,7 +243,9 @@ def analyse_levels(
     c = [int(x.n_cells) for x in lv[-3:]]
     if not (0 < c[0] < c[1] < c[2]):
         raise ValueError(f"the last three levels must be finer and finer, got cells {c}")
-    r1, r2 = _ratio_pair(((c[1] / c[0]) ** (1 / 3), (c[2] / c[1]) ** (1 / 3)))
+    if ratios is None:
+        ratios = ((c[1] / c[0]) ** (1 / 3), (c[2] / c[1]) ** (1 / 3))
+    r1, r2 = _ratio_pair(ratios)
     f1, f2, f3 = (float(x.drag) for x in lv[-3:])
     _check_finite(f1, f2, f3)
     fb = _check_fallback(fallback_order)
@@ -266,6 +269,7 @@ def convergence_study(
     coarsest: float = 1.69,
     params: StokesParams | None = None,
     progress=None,
+    refine: str = "all",
 ) -> ConvergenceStudy:
     """Solve ``cell`` on successively refined meshes (sizes × coarsest / ratioᵏ).
 
@@ -286,9 +290,18 @@ def convergence_study(
         Solver settings (ΔP ≠ 0: the drag is normalised by it).
     progress : callable, optional
         Called with each finished :class:`ConvergenceLevel`.
+    refine : {"all", "skeleton"}
+        ``"all"``: the whole size field (``MeshParams.scale``; geometrically similar meshes,
+        effective ratios from the cell counts). ``"skeleton"``: only the element size on the
+        large spheres (``h_large``, the levels' ``scale`` field then holds its factor; the
+        nominal ratios are used), everything else as ``base``: it isolates the skeleton's part
+        of the error, which can cancel against the small sphere's between similar levels
+        (``benchmarks/skeleton_resolution.py``).
     """
     from . import solve
 
+    if refine not in ("all", "skeleton"):
+        raise ValueError(f"refine={refine!r} must be 'all' or 'skeleton'")
     if cell.small is None:
         raise ValueError("a convergence study needs a cell with a small sphere")
     if isinstance(levels, bool) or not isinstance(levels, numbers.Integral) or levels < 3:
@@ -306,10 +319,14 @@ def convergence_study(
         raise ValueError("params.dp=0: the normalised drag F_y / (ΔP L²) needs ΔP != 0 Pa")
     rows = []
     for k in range(int(levels)):
-        mp = base.refined(coarsest / ratio**k)
+        f = coarsest / ratio**k
+        if refine == "all":
+            mp = base.refined(f)
+        else:
+            mp = replace(base, h_large=base.h_large * f)
         res = solve(cell, mp, params)
         lv = ConvergenceLevel(
-            scale=mp.scale,
+            scale=mp.scale if refine == "all" else f,
             n_cells=res.mesh.n_cells,
             n_dofs=res.n_dofs,
             drag=res.small_drag_normalized,
@@ -322,4 +339,4 @@ def convergence_study(
         log.info("level %d: scale %.3f, %d dofs, drag %.6e", k, mp.scale, res.n_dofs, lv.drag)
         if progress:
             progress(lv)
-    return analyse_levels(rows)
+    return analyse_levels(rows, ratios=None if refine == "all" else (ratio, ratio))
