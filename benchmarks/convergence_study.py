@@ -56,7 +56,10 @@ def _progress(name):
 
 def analyse(rec: dict):
     """The estimate of a stored study, recomputed from its levels (:func:`analyse_levels`)."""
-    return analyse_levels([ConvergenceLevel(**lv) for lv in rec["levels"]])
+    levels = [ConvergenceLevel(**lv) for lv in rec["levels"]]
+    if rec.get("refine", "all") == "skeleton":  # h_large alone: the nominal ratios
+        return analyse_levels(levels, ratios=(rec["ratio"], rec["ratio"]))
+    return analyse_levels(levels)
 
 
 def summarise(records) -> list[str]:

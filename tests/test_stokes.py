@@ -376,7 +376,7 @@ def test_block_low_rank_factors_are_recorded_and_close(coarse_results, out_of_co
         opts.delValue("dragnet_direct_mat_mumps_cntl_7")
     assert res.solver.ksp.endswith(",blr 1e-08)"), res.solver.ksp
     assert "blr" not in ref.solver.ksp and ref.solver.residual < 1e-12
-    assert 0 < res.solver.residual < 1e-6
+    assert 1e-12 < res.solver.residual < 1e-6  # approximate factors (full rank: ~1e-15)
     assert res.small_drag_normalized == pytest.approx(ref.small_drag_normalized, rel=1e-6)
     assert res.balance_error_variational < 1e-6
 

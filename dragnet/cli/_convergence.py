@@ -66,7 +66,8 @@ def run(args: argparse.Namespace) -> int:
     def progress(lv):
         if is_root():
             print(
-                f"  level scale={lv.scale:.3f}: {lv.n_dofs} dofs, drag {lv.drag:.6e}, "
+                f"  level {'scale' if args.refine == 'all' else 'h_large x'}={lv.scale:.3f}: "
+                f"{lv.n_dofs} dofs, drag {lv.drag:.6e}, "
                 f"{lv.wall_time_s:.1f} s",
                 file=sys.stderr,
                 flush=True,
@@ -96,7 +97,7 @@ def run(args: argparse.Namespace) -> int:
         "order": st.order,
         "assumed_order": st.assumed_order,
         "order_used": st.order_used,
-        "effective_ratios": list(st.ratios),
+        "effective_ratios": list(st.ratios),  # the nominal ones with --refine skeleton
         "behaviour": st.behaviour,
         "safety_factor": st.safety_factor,
         "extrapolated": st.extrapolated,

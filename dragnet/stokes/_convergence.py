@@ -45,7 +45,8 @@ class ConvergenceLevel:
     Attributes
     ----------
     scale : float
-        Mesh-size factor (``MeshParams.scale``) the level was meshed with.
+        Mesh-size factor (``MeshParams.scale``) the level was meshed with; in a study that
+        refines the skeleton alone (``refine="skeleton"``), the factor on ``h_large``.
     n_cells, n_dofs : int
         Mesh size.
     drag : float
@@ -93,8 +94,9 @@ class ConvergenceStudy:
         The order of the extrapolation: ``order`` if usable, else ``order`` clamped into
         :data:`ORDER_RANGE` (monotone differences), else the fallback order (oscillation).
     ratios : tuple of float
-        Effective refinement ratios of the three finest levels (coarse/mid, mid/fine), from
-        their cell counts.
+        Refinement ratios of the three finest levels (coarse/mid, mid/fine): effective ones from
+        their cell counts, or those given to :func:`analyse_levels` (nominal ones of a
+        ``refine="skeleton"`` study).
     behaviour : str
         ``"converging"`` (monotone, shrinking differences), ``"diverging"`` (monotone,
         growing differences), ``"oscillating"`` (the differences change sign) or ``"flat"``
@@ -294,9 +296,11 @@ def convergence_study(
         ``"all"``: the whole size field (``MeshParams.scale``; geometrically similar meshes,
         effective ratios from the cell counts). ``"skeleton"``: only the element size on the
         large spheres (``h_large``, the levels' ``scale`` field then holds its factor; the
-        nominal ratios are used), everything else as ``base``: it isolates the skeleton's part
-        of the error, which can cancel against the small sphere's between similar levels
-        (``benchmarks/skeleton_resolution.py``).
+        nominal ratios are used), everything else as ``base``: the skeleton's part of the
+        error, which can cancel against the small sphere's between similar levels
+        (``benchmarks/skeleton_resolution.py``). Not quite alone: the small sphere's size is
+        ``min(d / small_n, h_large)`` (and the gap sizes follow ``h_large``), so a sphere with
+        ``d > small_n · h_large · factor`` is refined too.
     """
     from . import solve
 
@@ -336,7 +340,9 @@ def convergence_study(
             wall_time_s=res.timings.total,
         )
         rows.append(lv)
-        log.info("level %d: scale %.3f, %d dofs, drag %.6e", k, mp.scale, res.n_dofs, lv.drag)
+        log.info(
+            "level %d: factor %.3f (%s), %d dofs, drag %.6e", k, f, refine, res.n_dofs, lv.drag
+        )
         if progress:
             progress(lv)
     return analyse_levels(rows, ratios=None if refine == "all" else (ratio, ratio))

@@ -485,6 +485,30 @@ def _ksp_iterative(comm, A, P, params):
     return ksp
 
 
+def _describe_direct(pc, ooc: bool) -> str:
+    """``preonly+ldlt(mumps[,ooc][,blr TOL])`` of a finished direct solve.
+
+    Block low-rank factors (``-dragnet_direct_mat_mumps_icntl_35 1|2|3``, tolerance
+    ``cntl_7``) are faster and approximate: the description says so (its residual shows it).
+    Options that replaced MUMPS, or a factor that cannot be queried, give the plain form.
+    """
+    from petsc4py import PETSc
+
+    parts = ["mumps", "ooc"] if ooc else ["mumps"]
+    try:
+        if pc.getFactorSolverType() != "mumps":
+            return f"preonly+{pc.getType()}({pc.getFactorSolverType()})"
+        F = pc.getFactorMatrix()
+        try:
+            if F.getMumpsIcntl(35) in (1, 2, 3):
+                parts.append(f"blr {F.getMumpsCntl(7):.0e}")
+        finally:
+            del F  # a live reference would keep the factors (and files) after reset()
+    except PETSc.Error:
+        pass
+    return f"preonly+ldlt({','.join(parts)})"
+
+
 def _describe(ksp):
     """Short description of the iterative solver, e.g. ``gmres+fieldsplit(schur-upper)``."""
     pc = ksp.getPC()
@@ -659,14 +683,7 @@ def _solve_linear(a_form, L_form, a_ufl, bcs, V, Q, mu, dx, kind, params, mpcs):
                 del F  # a live reference would keep the factors (and files) after reset()
             ksp.setFromOptions()
             ksp.solve(b, x)
-            parts = ["mumps", "ooc"] if ooc else ["mumps"]
-            F = pc.getFactorMatrix()
-            # block low-rank factors (-dragnet_direct_mat_mumps_icntl_35 1|2|3, tolerance
-            # cntl_7): faster, approximate; the record says so and its residual shows it
-            if F.getMumpsIcntl(35) in (1, 2, 3):
-                parts.append(f"blr {F.getMumpsCntl(7):.0e}")
-            del F
-            its, desc = 1, f"preonly+ldlt({','.join(parts)})"
+            its, desc = 1, _describe_direct(pc, ooc)
         else:
             ksp = _ksp_iterative(comm, A, P, params)
             ksp.solve(b, x)
