@@ -11,6 +11,10 @@ and wall time; then the observed order in ``h_large`` of the three finest factor
 extrapolated drag and the error of each factor against it (the skeleton part of the
 discretisation error, which the convergence study's estimate misses) where the sequence
 converges monotonically at an observed order, else each factor's change to the finest one.
+Not quite the skeleton alone: the small sphere's element size is ``min(d / small_n, h_large)``
+and the gap sizes follow ``h_large``, so where ``d > small_n · h_large · factor`` (here
+4.8 mm × factor: SC-open-dmax, d = 3.6 mm, at the factors below 0.75) the small sphere is
+refined too.
 
 Each solve is appended to ``--jsonl`` (one line per case and factor, written whole and
 flushed), and a rerun skips those already there: resumable.
