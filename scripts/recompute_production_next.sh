@@ -17,7 +17,8 @@ extra="$*"
 # MUMPS block low-rank factors at tolerance 1e-9 (since 2026-12-21, from the 65th BCC hold-out case on):
 # ~30 % less solve time on a 570k-unknown SC cell, drags within ~1e-9 of full rank; each
 # record's solver description ("blr 1e-09") and residual say which was used
-export PETSC_OPTIONS="${PETSC_OPTIONS:-} -dragnet_direct_mat_mumps_icntl_35 2 -dragnet_direct_mat_mumps_cntl_7 1e-9"
+# (the caller's PETSC_OPTIONS come last, so they win)
+export PETSC_OPTIONS="-dragnet_direct_mat_mumps_icntl_35 2 -dragnet_direct_mat_mumps_cntl_7 1e-9 ${PETSC_OPTIONS:-}"
 G=".venv/bin/dragnet generate --clearance 2e-5 --resolution production-next --workers ${WORKERS:-2}"
 # shellcheck disable=SC2086
 rc=0
