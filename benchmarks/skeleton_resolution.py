@@ -111,8 +111,7 @@ def solve_one(name: str, packing: str, d: float, pos, factor: float) -> dict:
 
 
 def _load(path: Path) -> list[dict]:
-    """Rows of ``path`` at the current production settings (rows without ``base`` predate the
-    key and were computed at the production of 2026-12-21, which it is checked against)."""
+    """Rows of ``path`` computed at the current production settings (their ``base``)."""
     if not path.exists():
         return []
     base = _base_key()
@@ -122,29 +121,9 @@ def _load(path: Path) -> list[dict]:
             row = json.loads(line)
         except json.JSONDecodeError:  # a line cut by a crash: solved again
             continue
-        if row.get("base", _BASE_20261221) == base:
+        if row.get("base") == base:
             rows.append(row)
     return rows
-
-
-#: production's settings when the first rows were written (they carry no ``base``)
-_BASE_20261221 = {
-    "order": 2,
-    "h_bulk": 0.15,
-    "h_large": 0.06,
-    "small_n": 8.0,
-    "growth": 0.35,
-    "gap_n": 0.5,
-    "gap_n_small": 2.0,
-    "h_min": 0.01,
-    "scale": 1.0,
-    "algorithm3d": 1,
-    "threads": 1,
-    "algorithm2d": 5,
-    "lc_integration_precision": 0.001,
-    "packing_scale": [["SC", 1 / 1.2], ["FCC", 1 / 1.2]],
-    "packing_h_large": [["FCC", 0.5]],
-}
 
 
 def report(rows: list[dict], header: list[str]) -> list[str]:
