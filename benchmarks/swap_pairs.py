@@ -54,7 +54,7 @@ def main(argv=None) -> int:
     )
     for src in args.sources:
         rows = rows_of(ROOT / src)
-        pairs = swap_pairs(rows, include_self=True)
+        pairs = swap_pairs(rows, include_self=True, reflected=False)
         for pk in ("SC", "BCC", "FCC"):
             two = [(a, b) for a, b in pairs if a["packing"] == pk and a is not b]
             one = [(a, b) for a, b in pairs if a["packing"] == pk and a is b]

@@ -9,7 +9,8 @@
 # Exit 1 (some case failed, or --status: not complete) goes on to the next set; any other
 # code (stopped by a signal, another sweep holds the folder, bad input) stops the script.
 # Order: BCC first (fast), then the SC grid (shuffled, so that a partial sweep covers the whole
-# range), then the SC hold-out and selection cases. Seeds as for the v2 sets (data/README.md):
+# range; x <-> z images reflected), then the SC hold-out and selection cases. Seeds as for
+# the v2 sets (data/README.md):
 # `--random 300 --packing all --seed 1` drew SC with seed 1 and BCC with seed 2, the selection
 # set (seed 11) SC 11 and BCC 12.
 cd "$(dirname "$0")/.." || exit 2
@@ -30,7 +31,9 @@ run() {
 run --grid BCC --shuffle --seed 0 --out data/sweeps/table51-v3 --symmetry
 run --random 100 --packing BCC --seed 2 --out data/sweeps/random_holdout-v3
 run --random 50 --packing BCC --seed 12 --out data/sweeps/random_select-v3
-run --grid SC --shuffle --seed 0 --out data/sweeps/table51-v3 --symmetry
+# SC grid with --reflect (since its 121st case, 2026-12-21): one cell of each x <-> z pair is
+# solved, its image written as the mirror image (reflected_from): ~40 % fewer solves
+run --grid SC --shuffle --seed 0 --out data/sweeps/table51-v3 --symmetry --reflect
 run --random 100 --packing SC --seed 1 --out data/sweeps/random_holdout-v3
 run --random 50 --packing SC --seed 11 --out data/sweeps/random_select-v3
 exit $rc

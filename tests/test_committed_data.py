@@ -210,6 +210,30 @@ def test_the_records_of_the_production_next_recompute_are_sound():
     assert n > 0
 
 
+def test_reflected_records_are_the_mirror_images_of_solved_records_of_their_folder():
+    # `dragnet generate --reflect` (data/sweeps/table51-v3 from 2026-12-21 on): a record with
+    # reflected_from is, field by field, reflect_record of a solved ok record of its folder
+    from dragnet.dataset import reflect_record
+
+    n = 0
+    skip = {"started", "finished", "worker", "wall_time_s", "checksum", "record_version"}
+    for folder in sorted((DATA / "sweeps").glob("*")):
+        good, _ = scan_records(folder)
+        for rec in good.values():
+            src_id = rec.get("reflected_from")
+            if not src_id:
+                continue
+            src = good.get(src_id)
+            assert src is not None, f"{folder.name}/{rec['case_id']}: no record {src_id}"
+            assert src["status"] == "ok" and not src.get("reflected_from"), src_id
+            want = reflect_record(src, rec, rec["clearance"])
+            diff = {k for k in set(want) | set(rec) if k not in skip and want.get(k) != rec.get(k)}
+            assert not diff, (rec["case_id"], sorted(diff))
+            n += 1
+    if n == 0:
+        pytest.skip("no reflected records are committed")
+
+
 @pytest.mark.xfail(
     strict=True,
     reason="unmet target of the Stokes issue: the surface-integral balance of the committed "
@@ -245,7 +269,8 @@ def test_cells_related_by_the_x_z_swap_feel_the_same_forces():
     if not folder.is_dir():
         pytest.skip("no recomputed grid is committed")
     good, _ = scan_records(folder)
-    pairs = swap_pairs([r for r in good.values() if r["status"] == "ok"], include_self=True)
+    ok = [r for r in good.values() if r["status"] == "ok"]
+    pairs = swap_pairs(ok, include_self=True, reflected=False)  # independent solves only
     two = [(a, b) for a, b in pairs if a is not b]
     assert len(two) >= 100, f"only {len(two)} x-z swap pairs in {folder}"
     # near-stagnant placements (the Moffatt-eddy corners by the necks, |drag| ~ 1e-6 ΔP L²)

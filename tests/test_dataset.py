@@ -29,6 +29,7 @@ from dragnet.dataset import (
     read_dataset_csv,
     read_record,
     schema_markdown,
+    swap_pairs,
     sweep_lock,
     write_cases_csv,
     write_record,
@@ -549,6 +550,110 @@ def test_status_counts_every_record_state_without_solving(tmp_path):
     assert r.returncode == 2 and "holds a dataset with other settings" in r.stderr, r.stderr
 
 
+def _image(case):
+    """The x <-> z image of a case."""
+    return _case(case.packing, case.d, case.z, case.y, case.x)
+
+
+def _solved_like(case, mp, **fem):
+    """A fake ok record of ``case`` with its cell's true geometry (no solve)."""
+    import dataclasses
+
+    cell = UnitCell(case.params(clearance=CLEARANCE))
+    rec = _fake_ok_record(case.case_id, "custom", dataclasses.asdict(mp))
+    rec.update(cell.features(), L=cell.L, packing=case.packing, d=case.d)
+    rec.update(x=case.x, y=case.y, z=case.z, clearance=CLEARANCE, mode="cell", **fem)
+    return rec
+
+
+#: an SC grid case off the planes x = z, x = L/2 and z = L/2, and its image
+SC_A = _case("SC", 1e-4, 0.0055, 0.0035, 0.006)
+SC_B = _image(SC_A)
+
+
+def test_reflect_record_is_the_mirror_image_of_its_source_and_refuses_other_cells(tmp_path):
+    from dragnet.dataset import reflect_record
+    from dragnet.unitcells import MeshParams
+
+    mp = MeshParams(scale=1.7)
+    fem = dict(fem_drag=0.25, fem_fx=1e-9, fem_fy=5e-8, fem_fz=-2e-9, mirror="z", n_cells=7)
+    src = _solved_like(SC_A, mp, **fem)
+    rec = reflect_record(src, SC_B)
+    assert rec["case_id"] == SC_B.case_id and rec["reflected_from"] == SC_A.case_id
+    assert (rec["x"], rec["y"], rec["z"]) == (SC_B.x, SC_B.y, SC_B.z)
+    assert (rec["fem_fx"], rec["fem_fy"], rec["fem_fz"]) == (-2e-9, 5e-8, 1e-9)
+    assert rec["mirror"] == "x" and rec["fem_drag"] == 0.25 and rec["n_cells"] == 7
+    own = UnitCell(SC_B.params(clearance=CLEARANCE)).features()
+    assert {k: rec[k] for k in own} == own  # computed for the image's own cell
+    assert (rec["dx"], rec["dy"], rec["dz"]) == pytest.approx((src["dz"], src["dy"], src["dx"]))
+    assert set(COLUMNS) <= set(rec)
+    # a valid record file (checksum), read back unchanged
+    back = read_record(write_record(tmp_path, rec))
+    assert {k: v for k, v in back.items() if k != "checksum"} == rec
+    with pytest.raises(ValueError, match="only ok records"):
+        reflect_record(dict(src, status="failed"), SC_B)
+    with pytest.raises(ValueError, match="itself the image of"):
+        reflect_record(rec, SC_A)
+    with pytest.raises(ValueError, match="is not the x <-> z image"):
+        reflect_record(src, SC_A)
+    with pytest.raises(ValueError, match="is not the x <-> z image"):
+        reflect_record(src, _case("SC", 2e-4, SC_B.x, SC_B.y, SC_B.z))
+    on_diagonal = _case("SC", 1e-4, 0.0055, 0.0035, 0.0055)
+    with pytest.raises(ValueError, match="lies on x = z"):
+        reflect_record(_solved_like(on_diagonal, mp, **fem), on_diagonal)
+    with pytest.raises(ValueError, match="porosity"):  # not the cell it claims to be
+        reflect_record(dict(src, porosity=src["porosity"] * (1 + 1e-9)), SC_B)
+
+
+def test_a_reflect_sweep_solves_one_cell_of_each_pair(tmp_path):
+    from dragnet.unitcells import MeshParams, table51_cases
+
+    mp = MeshParams(scale=1.7)
+    grid = [c for c in table51_cases("SC", clearance=CLEARANCE) if c.x < c.z][:3]
+    (a, c, f), (b, d, g) = grid, [_image(x) for x in grid]
+    e = next(c for c in table51_cases("SC", clearance=CLEARANCE) if c.x == c.z)
+    out = tmp_path / "s"
+    fem = dict(fem_drag=0.25, fem_fx=1e-9, fem_fy=5e-8, fem_fz=-2e-9, mirror="none")
+    write_record(out / "records", _solved_like(c, mp, wall_time_s=30.0, **fem))
+    write_record(out / "records", dict(_solved_like(f, mp, **fem), status="failed"))
+    kw = dict(resolution=mp, clearance=CLEARANCE, progress=False)
+    cases = [a, b, c, d, e, f, g]
+    st = Sweep(out, cases, reflect=True, **kw).status()
+    # a and b both to run: a is solved, b reflected after it; d is the image of the ok c;
+    # e is its own image; f failed, so its image g is solved
+    assert (st.to_run, st.to_reflect) == (3, 2) and st.estimated_s == pytest.approx(3 * 30.0)
+    assert "3 to run and 2 to reflect" in st.format()
+    plain = Sweep(out, cases, **kw).status()
+    assert (plain.to_run, plain.to_reflect) == (5, 0)
+    # a run of the ok case and its image solves nothing: the image is written at the start
+    s = Sweep(out, [c, d], reflect=True, **kw).run()
+    assert (s.done, s.reflected, s.skipped, s.complete) == (0, 1, 1, True)
+    assert "1 reflected (x <-> z)" in s.format()
+    rd = read_record(out / "records" / f"{d.case_id}.json")
+    assert rd["reflected_from"] == c.case_id and rd["fem_fz"] == 1e-9
+    rc = read_record(out / "records" / f"{c.case_id}.json")
+    assert len(swap_pairs([rc, rd])) == 1 and swap_pairs([rc, rd], reflected=False) == []
+    st = Sweep(out, [c, d], **kw).status()  # counted as done by any sweep
+    assert st.complete and st.reflected == 1 and "(1 x <-> z images)" in st.format()
+    again = Sweep(out, [c, d], reflect=True, **kw).run()
+    assert (again.reflected, again.skipped) == (0, 2)
+    # a reflection is never the source of another, and a missing source is solved again,
+    # its old image renewed after the solve
+    (out / "records" / f"{c.case_id}.json").unlink()
+    sweep = Sweep(out, [c, d], reflect=True, **kw)
+    from dragnet.dataset._record import record_settings
+
+    solve, now, later = sweep._reflection_plan([c], record_settings(sweep._settings()))
+    assert solve == [c] and now == [] and later == {c.case_id: d}
+    # the CLI
+    src = cases_csv(tmp_path / "c.csv", [a, b])
+    r = run_cli("--cases", src, "--out", tmp_path / "n", "--reflect", "--status", "--json")
+    assert r.returncode == 1, r.stderr
+    assert (json.loads(r.stdout)["to_run"], json.loads(r.stdout)["to_reflect"]) == (1, 1)
+    r = run_cli("--consolidate-only", "--out", out, "--reflect")
+    assert r.returncode == 2 and "--reflect chooses how cases are solved" in r.stderr
+
+
 def test_cli_case_sources_and_bad_input(tmp_path):
     r = run_cli("--grid", "BCC", "--limit", "0", "--out", tmp_path / "g", "--json")
     assert r.returncode == 0, r.stderr
@@ -816,6 +921,38 @@ def test_cli_symmetry_reaches_the_solve(tmp_path):
     assert json.loads(r.stdout)["settings"]["symmetry"] is True
     (rec,) = _records(tmp_path / "d").values()
     assert rec["mirror"] == "z" and rec["status"] == "ok"
+
+
+@pytest.mark.fem
+def test_a_reflected_record_matches_an_independent_solve_of_its_cell(tmp_path):
+    # GOOD[0] lies on z = L/2, its image on x = L/2: both solved on half a cell
+    a, b = GOOD[0], _image(GOOD[0])
+    kw = dict(resolution=RES, clearance=CLEARANCE, progress=False, symmetry=True)
+    out = tmp_path / "r"
+    s = Sweep(out, [a, b], reflect=True, **kw).run()
+    assert (s.done, s.reflected, s.complete) == (1, 1, True)
+    recs = _records(out)
+    ra, rb = recs[a.case_id], recs[b.case_id]
+    assert rb["reflected_from"] == a.case_id and not ra.get("reflected_from")
+    assert (ra["mirror"], rb["mirror"]) == ("z", "x")
+    # the swap is a symmetry of the problem: the image's own solve (another mesh) agrees
+    Sweep(tmp_path / "own", [b], **kw).run()
+    own = _records(tmp_path / "own")[b.case_id]
+    assert own["mirror"] == "x"
+    # coarse meshes of the two halves: measured 0.6 % apart in the drag, 0.2 % of |F| in Fz
+    assert rb["fem_drag"] == pytest.approx(own["fem_drag"], rel=0.02)
+    size = math.hypot(own["fem_fx"], own["fem_fy"], own["fem_fz"])
+    for k in ("fem_fx", "fem_fy", "fem_fz"):  # Fx of the image is Fz of the source
+        assert abs(rb[k] - own[k]) <= 0.03 * size, k
+    assert abs(own["fem_fx"]) <= 1e-12 * size  # centred on x = L/2
+    assert rb["porosity_mesh"] == pytest.approx(own["porosity_mesh"], abs=2e-4)
+    for k in ("porosity", "cgm_v", "cgm_s", "dx", "dy", "dz"):
+        assert rb[k] == pytest.approx(own[k], rel=1e-12, abs=1e-15), k
+    rows = {r["case_id"]: r for r in read_dataset_csv(consolidate(out, out / "d.csv").csv)}
+    assert (rows[a.case_id]["reflected_from"], rows[b.case_id]["reflected_from"]) == (
+        "",
+        a.case_id,
+    )
 
 
 @pytest.mark.fem

@@ -103,6 +103,15 @@ def register(subparsers) -> argparse.ArgumentParser:
         "record's 'mirror' says what was used, and a re-run counts records solved either way "
         "as done); cell mode only",
     )
+    g.add_argument(
+        "--reflect",
+        action="store_true",
+        help="of two cases that the x <-> z swap maps onto each other (same packing and d, "
+        "small sphere at (x, y, z) and (z, y, x)), solve one and write the other's record as "
+        "its mirror image, Fx and Fz exchanged (the column reflected_from names the source; "
+        "about 40 %% fewer solves on the SC grid); a re-run counts solved and reflected "
+        "records alike",
+    )
     g.add_argument("--workers", type=int, default=1, help="worker processes of the local executor")
     g.add_argument(
         "--executor",
@@ -209,11 +218,12 @@ def _check_args(args) -> None:
             "--status and --consolidate-only exclude each other (--status writes "
             "nothing, --consolidate-only writes the CSV)"
         )
-    if args.symmetry and args.consolidate_only:
-        raise ValueError(
-            "--symmetry chooses how cases are solved: it does nothing with --consolidate-only "
-            "(records solved either way count alike)"
-        )
+    for opt in ("symmetry", "reflect"):
+        if getattr(args, opt) and args.consolidate_only:
+            raise ValueError(
+                f"--{opt} chooses how cases are solved: it does nothing with "
+                "--consolidate-only (records made either way count alike)"
+            )
     if args.consolidate_only:
         ignored = [
             opt
@@ -285,6 +295,7 @@ def run(args: argparse.Namespace) -> int:
         progress=progress,
         stdout_to_stderr=args.json,
         symmetry=args.symmetry,
+        reflect=args.reflect,
     )
     if args.status:
         st = sweep.status()

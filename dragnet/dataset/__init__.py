@@ -9,7 +9,8 @@
   :meth:`Sweep.status` says where a sweep stands without solving anything.
 - :func:`consolidate`: every valid record -> one CSV sorted by case_id.
 - :func:`relabel_resolutions`: a folder's records named after their own mesh settings.
-- :func:`swap_pairs`: rows whose cells the x <-> z swap maps onto each other (a check).
+- :func:`swap_pairs`: rows whose cells the x <-> z swap maps onto each other (a check);
+  :func:`reflect_record`: the record of one such cell from the other's (``Sweep(reflect=True)``).
 
 Importing this package is cheap (not even numpy): the names are loaded from the private modules
 on first use, so that a worker process can set its thread counts before numpy, PETSc and gmsh
@@ -38,7 +39,7 @@ if TYPE_CHECKING:  # pragma: no cover - for linters and type checkers
         scan_records,
         sweep_lock,
     )
-    from ._symmetry import swap_pairs
+    from ._symmetry import reflect_record, swap_key, swap_pairs
 
 __all__ = [
     "CASE_STATES",
@@ -60,10 +61,12 @@ __all__ = [
     "read_dataset_csv",
     "read_record",
     "record_checksum",
+    "reflect_record",
     "relabel_resolutions",
     "run_case",
     "scan_records",
     "schema_markdown",
+    "swap_key",
     "swap_pairs",
     "sweep_lock",
     "unique_cases",
@@ -97,7 +100,7 @@ _WHERE = {
         ),
         "_sweep",
     ),
-    "swap_pairs": "_symmetry",
+    **dict.fromkeys(("reflect_record", "swap_key", "swap_pairs"), "_symmetry"),
 }
 
 

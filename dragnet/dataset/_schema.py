@@ -7,8 +7,9 @@ from dataclasses import dataclass
 __all__ = ["Column", "SCHEMA", "COLUMNS", "RECORD_VERSION", "schema_markdown"]
 
 #: Version of the record layout; stored in every record file. 2 added ``mirror`` (records of
-#: version 1 were all solved on the whole cell).
-RECORD_VERSION = 2
+#: version 1 were all solved on the whole cell), 3 ``reflected_from`` (records of earlier
+#: versions were all solved).
+RECORD_VERSION = 3
 
 
 @dataclass(frozen=True)
@@ -140,7 +141,8 @@ _COLUMNS = (
         "wall_time_s",
         "float",
         "s",
-        "wall time of the case: geometry, mesh, solve, forces (of the reduced cell when mirrored)",
+        "wall time of the case: geometry, mesh, solve, forces (of the reduced cell when "
+        "mirrored; of writing the mirror image, not of the solve, when `reflected_from` is set)",
     ),
     Column(
         "mode",
@@ -162,6 +164,15 @@ _COLUMNS = (
         "mirror planes of the solve: `none` (the whole cell), `x`, `z` or `xz` (the cell reduced "
         "by the plane x = L/2, z = L/2 or both, through which the small sphere is centred, and "
         "the forces rebuilt by reflection: `dragnet generate --symmetry`); empty when failed",
+    ),
+    Column(
+        "reflected_from",
+        "str",
+        "",
+        "`case_id` of the cell whose solve this row is the x <-> z mirror image of (`dragnet "
+        "generate --reflect`: the swap maps that cell onto this one, so its FEM values are "
+        "this cell's with `fem_fx` and `fem_fz` exchanged and `mirror` x <-> z; the geometric "
+        "columns are computed for this cell); empty for a cell solved itself",
     ),
     Column(
         "clearance",

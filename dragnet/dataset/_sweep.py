@@ -145,6 +145,9 @@ class SweepSummary:
         Cases skipped because they already had a valid ``failed`` record (no ``retry_failed``).
     recomputed_corrupt : int
         Cases whose record file was invalid (truncated, checksum mismatch) and was recomputed.
+    reflected : int
+        Cases written by this run as the x <-> z mirror image of an ok record (``reflect``),
+        not solved.
     balance_error : dict
         Quantiles (n, min, p50, p90, p99, max) of ``balance_error`` over the ``ok`` cases of
         the sweep (solved now or before).
@@ -166,6 +169,7 @@ class SweepSummary:
     skipped: int = 0
     skipped_failed: int = 0
     recomputed_corrupt: int = 0
+    reflected: int = 0
     balance_error: dict = dataclasses.field(default_factory=dict)
     wall_time_s: float = 0.0
     failed_cases: list = dataclasses.field(default_factory=list)
@@ -191,6 +195,8 @@ class SweepSummary:
             f"{self.skipped} skipped (ok), {self.skipped_failed} skipped (failed before), "
             f"{self.recomputed_corrupt} corrupt records recomputed; {self.wall_time_s:.1f} s",
         ]
+        if self.reflected:
+            lines[0] = lines[0].replace(" done,", f" done, {self.reflected} reflected (x <-> z),")
         if be.get("n"):
             lines.append(
                 f"  balance error over {be['n']} ok cases: min {be['min']:.2e}, median "
@@ -246,7 +252,12 @@ class SweepStatus:
         the ``ok`` records of its packing solved as it would be (on its mirror planes with
         ``symmetry``, else whole), else of its packing; None when a packing has no record yet.
         Divide by the workers for the wall time; the records' times are those of their day's
-        machine load.
+        machine load (reflected records do not count: they were not solved).
+    to_reflect : int
+        Cases the next run would write as x <-> z images instead of solving (``reflect``):
+        at its start, or after the solve of their image.
+    reflected : int
+        ``ok`` records that are x <-> z images (``reflected_from``).
     """
 
     out_dir: str
@@ -255,6 +266,8 @@ class SweepStatus:
     counts: dict
     mirror: dict = dataclasses.field(default_factory=dict)
     estimated_s: float | None = None
+    to_reflect: int = 0
+    reflected: int = 0
 
     @property
     def complete(self) -> bool:
@@ -267,8 +280,15 @@ class SweepStatus:
 
     def format(self) -> str:
         """One human-readable line."""
-        parts = ", ".join(f"{v} {k.replace('_', ' ')}" for k, v in self.counts.items() if v)
+        parts = ", ".join(
+            f"{v} {k.replace('_', ' ')}"
+            + (f" ({self.reflected} x <-> z images)" if k == "ok" and self.reflected else "")
+            for k, v in self.counts.items()
+            if v
+        )
         line = f"sweep {self.out_dir}: {self.total} cases: {parts or 'none'}; {self.to_run} to run"
+        if self.to_reflect:
+            line += f" and {self.to_reflect} to reflect"
         planes = {k: v for k, v in self.mirror.items() if k != "none" and v}
         if planes:
             line += " (ok on mirror planes: " + ", ".join(f"{v} {k}" for k, v in planes.items())
@@ -445,6 +465,16 @@ class Sweep:
         (``mirror``), and a re-run counts records solved either way as done (the two agree
         within the discretisation error, ``benchmarks/results/mirror_vs_whole.txt``).
         ``cell`` mode only.
+    reflect : bool
+        Solve one cell of each pair of cases that the x <-> z swap maps onto each other
+        (:func:`~dragnet.dataset.swap_pairs`; the flow runs along y and the x and z faces carry
+        the same condition, so the Stokes solution of one is the other's with x and z
+        exchanged) and write the other's record as its mirror image
+        (:func:`~dragnet.dataset.reflect_record`, ``reflected_from``) once it is ok: a case
+        whose image has an ok record is reflected at the start; of two cases still to run,
+        the first in the sweep's order is solved. If that solve fails, its image is solved
+        by the next run. A way of solving, like ``symmetry``: a re-run counts solved and
+        reflected records alike. A cell on x = z is its own image and is solved.
     """
 
     def __init__(
@@ -462,6 +492,7 @@ class Sweep:
         mp_context: str = "spawn",
         stokes_kw: dict | None = None,
         symmetry: bool = False,
+        reflect: bool = False,
     ):
         if isinstance(resolution, str) and resolution not in RESOLUTIONS:
             raise ValueError(f"resolution={resolution!r} is not one of {sorted(RESOLUTIONS)}")
@@ -500,6 +531,9 @@ class Sweep:
         if symmetry and mode != "cell":
             raise ValueError(f"symmetry=True needs mode='cell', not mode={mode!r}")
         self.symmetry = symmetry
+        if not isinstance(reflect, bool):
+            raise ValueError(f"reflect={reflect!r} must be True or False")
+        self.reflect = reflect
         from dragnet.stokes import StokesParams  # light: no dolfinx at import
 
         # fails here, on a bad field, rather than in every case
@@ -650,6 +684,38 @@ class Sweep:
             )
         return todo, balance, failed_before
 
+    def _reflection_plan(
+        self, todo: list[GridCase], mine: dict
+    ) -> tuple[list[GridCase], list[tuple[GridCase, dict]], dict[str, GridCase]]:
+        """Split the cases to run by how they get their record (``reflect``).
+
+        Returns ``(to solve, [(case, ok record of its image)] to reflect now, {case_id to
+        solve -> its image, to reflect once it is ok})``.
+        """
+        if not self.reflect:
+            return todo, [], {}
+        from ._symmetry import swap_key
+
+        by_key = {swap_key(c): c for c in self.cases}
+        pending = {c.case_id for c in todo}
+        solve, solving, now, later = [], set(), [], {}
+        for case in todo:
+            image = by_key.get(swap_key(case, swapped=True))
+            if image is not None and image is not case and image.case_id in pending:
+                if image.case_id in solving:
+                    later[image.case_id] = case  # its image comes first: solved, then reflected
+                    continue
+            elif image is not None and image is not case:
+                state, rec = self._state(image, mine, quiet=True)
+                if state == "ok" and not rec.get("reflected_from"):
+                    now.append((case, rec))
+                    continue
+                if state == "ok" and rec.get("reflected_from") == case.case_id:
+                    later[case.case_id] = image  # an image of this case's old record: renewed
+            solve.append(case)  # no image, its own image, or its image failed
+            solving.add(case.case_id)
+        return solve, now, later
+
     def status(self) -> SweepStatus:
         """Where the sweep stands, without solving, writing or locking anything.
 
@@ -662,6 +728,7 @@ class Sweep:
         self._check_manifest(write=False, warn=False)  # the same refusal as a run's
         mine = record_settings(self._settings())
         counts = dict.fromkeys(CASE_STATES, 0)
+        reflected = 0
         mirror: dict[str, int] = {}
         times: dict[tuple, list] = {}
         todo = []
@@ -671,6 +738,9 @@ class Sweep:
             if state == "ok":
                 label = rec.get("mirror") or "none"
                 mirror[label] = mirror.get(label, 0) + 1
+                if rec.get("reflected_from"):
+                    reflected += 1
+                    continue  # its time is not a solve's
                 t = rec.get("wall_time_s")
                 if isinstance(t, int | float):
                     times.setdefault((case.packing, label), []).append(t)
@@ -678,6 +748,8 @@ class Sweep:
             elif state != "other_case" and (state != "failed" or self.retry_failed):
                 todo.append(case)
         # a run stops on records of other placements: they are not counted as to run
+        n_todo = len(todo)
+        todo, now, later = self._reflection_plan(todo, mine)
         to_run = len(todo)
         med = {k: float(statistics.median(v)) for k, v in times.items()}
         est = 0.0
@@ -687,7 +759,16 @@ class Sweep:
                 est = None
                 break
             est += t
-        return SweepStatus(str(self.out_dir), len(self.cases), to_run, counts, mirror, est)
+        return SweepStatus(
+            str(self.out_dir),
+            len(self.cases),
+            to_run,
+            counts,
+            mirror,
+            est,
+            to_reflect=n_todo - to_run,
+            reflected=reflected,
+        )
 
     def _planes_of(self, case: GridCase) -> str:
         """The ``mirror`` label a run would give ``case`` (for the time estimate)."""
@@ -822,6 +903,10 @@ class Sweep:
             todo, balance, failed_ids = self._classify(summary)  # may refuse: nothing written
             self._check_manifest(warn=False)  # writes a new folder's (warned once above)
             summary.settings["workers"] = pools.workers
+            summary.settings["reflect"] = self.reflect
+            todo, reflect_now, reflect_later = self._reflection_plan(
+                todo, record_settings(self._settings())
+            )
             log.info(
                 "sweep started: %d cases, %d to run, %d skipped (ok), %d skipped (failed); "
                 "settings %s, executor %s, %d workers, mirror planes %s, pid %d",
@@ -835,10 +920,38 @@ class Sweep:
                 "used where the cell has them" if self.symmetry else "not used",
                 os.getpid(),
             )
+            if self.reflect:
+                log.info(
+                    "x <-> z images: %d reflected now, %d after their image's solve",
+                    len(reflect_now),
+                    len(reflect_later),
+                )
+
+            def reflected(case: GridCase, source: dict) -> None:
+                from ._symmetry import reflect_record
+
+                rec = reflect_record(source, case, self.clearance)
+                write_record(self.records_dir, rec)
+                summary.reflected += 1
+                balance.append(rec.get("balance_error"))
+                failed_ids.discard(rec["case_id"])
+                log.info("ok %s: x <-> z image of %s", rec["case_id"], source["case_id"])
+
+            for case, source in reflect_now:
+                reflected(case, source)
             bar = self._bar(len(todo))
 
             def on_record(rec: dict) -> None:
                 write_record(self.records_dir, rec)
+                image = reflect_later.pop(rec["case_id"], None)
+                if image is not None and rec["status"] == "ok":
+                    reflected(image, rec)
+                elif image is not None:
+                    log.warning(
+                        "%s failed: its x <-> z image %s is left for the next run",
+                        rec["case_id"],
+                        image.case_id,
+                    )
                 if rec["status"] == "ok":
                     summary.done += 1
                     balance.append(rec.get("balance_error"))
