@@ -36,6 +36,8 @@ def pick(whole: Path, per_packing: int, seed: int = 0) -> list:
         r = good[cid]
         if r.get("status") != "ok" or r.get("mirror", "none") != "none":
             continue
+        if r.get("reflected_from"):  # an image, not a solve of its own cell
+            continue
         case = GridCase(cid, r["packing"], r["d"], r["x"], r["y"], r["z"])
         if any(UnitCell(case.params(clearance=r["clearance"])).mirror_planes()):
             by_packing.setdefault(r["packing"], []).append(case)

@@ -2,8 +2,9 @@
 
     .venv/bin/python benchmarks/compare_resolutions.py [--pairs NEW=OLD ...] [--json]
 
-Each pair matches the ``ok`` records of a sweep folder (``NEW``, read record by record, so a
-sweep under way needs no consolidation) with the rows of a consolidated CSV (``OLD``) by
+Each pair matches the solved ``ok`` records of a sweep folder (``NEW``, read record by record,
+so a sweep under way needs no consolidation; images of solved records, ``reflected_from``, are
+left out, since they repeat their source) with the rows of a consolidated CSV (``OLD``) by
 ``case_id``. Printed per pair and packing: how many cases matched (of the rows of ``OLD``), the
 median and the 5–95 % range of ``fem_drag_new / fem_drag_old − 1``, and the surface-integral and
 variational balance errors of the new records. The defaults compare the recompute at
@@ -35,7 +36,10 @@ def compare(new_dir: Path, old_csv: Path) -> list[dict]:
     from dragnet.dataset import scan_records
 
     good, _ = scan_records(new_dir)
-    new = pd.DataFrame([r for r in good.values() if r.get("status") == "ok"])
+    # images of solved records (``--reflect``) repeat their source: solved records only
+    new = pd.DataFrame(
+        [r for r in good.values() if r.get("status") == "ok" and not r.get("reflected_from")]
+    )
     if new.empty:
         return []
     old = pd.read_csv(old_csv)

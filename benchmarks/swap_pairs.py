@@ -1,6 +1,6 @@
 """Mesh noise seen through a symmetry: cases that the x <-> z swap maps onto each other.
 
-    .venv/bin/python benchmarks/swap_pairs.py [SOURCE ...]
+    .venv/bin/python benchmarks/swap_pairs.py [SOURCE ...] [--transform xz|y|xz+y]
 
 Swapping x and z maps a unit cell of each packing onto another (``dragnet.dataset.swap_pairs``),
 and the Table 5.1 grid holds both cells of many such pairs; a cell on the plane x = z maps onto
@@ -13,6 +13,11 @@ pairs found, the median, 95th percentile and largest |fem_drag(a) / fem_drag(b) 
 over the pairs with |fem_drag| > 1e-4, away from the near-stagnant corners), and the
 transverse mismatch max(|Fx(a) - Fz(b)|, |Fz(a) - Fx(b)|) / |F(a)|, largest and how many above
 2 %, over the pairs and over the cells on x = z (Fx = Fz).
+
+``--transform y``: the same for the mirror image in y = L/2 with the flow reversed (Stokes
+flow is reversible: ``dragnet.dataset._symmetry``), which takes (x, y, z) to (x, L - y, z)
+and (Fx, Fy, Fz) to (-Fx, Fy, -Fz); its own images are the cells on y = L/2 (Fx = Fz = 0).
+``xz+y``: both. Only pairs of solved records count (``swap_pairs(..., reflected=False)``).
 """
 
 from __future__ import annotations
@@ -24,7 +29,7 @@ from pathlib import Path
 
 import numpy as np
 
-from dragnet.dataset import swap_pairs
+from dragnet.dataset import map_force, swap_pairs
 
 ROOT = Path(__file__).resolve().parents[1]
 DEFAULT = ["data/table51.csv", "data/v1/table51.csv"]
@@ -38,23 +43,28 @@ def rows_of(source: Path) -> list[dict]:
     return [r for r in rows if r["status"] == "ok"]
 
 
-def transverse(a: dict, b: dict) -> float:
-    """max(|Fx(a) - Fz(b)|, |Fz(a) - Fx(b)|) / |F(a)|."""
+def transverse(a: dict, b: dict, transform: str = "xz") -> float:
+    """Largest transverse component of F(b) - map(F(a)), relative to |F(a)|."""
     size = math.hypot(a["fem_fx"], a["fem_fy"], a["fem_fz"])
-    return max(abs(a["fem_fx"] - b["fem_fz"]), abs(a["fem_fz"] - b["fem_fx"])) / size
+    fx, _, fz = map_force((a["fem_fx"], a["fem_fy"], a["fem_fz"]), transform)
+    return max(abs(b["fem_fx"] - fx), abs(b["fem_fz"] - fz)) / size
 
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("sources", nargs="*", default=DEFAULT)
+    ap.add_argument("--transform", choices=("xz", "y", "xz+y"), default="xz")
     args = ap.parse_args(argv)
+    t = args.transform
+    selfs = {"xz": "on x = z", "y": "y = L/2", "xz+y": "own img"}[t]
+    print(f"# map {t}: pairs of solved records")
     print(
         f"{'source':36s} {'pk':4s} {'pairs':>5s} {'median':>7s} {'95 %':>7s} {'max':>7s}"
-        f" {'transv. max (>2 %)':>18s} {'on x = z':>5s} {'transv. max (>2 %)':>18s}"
+        f" {'transv. max (>2 %)':>18s} {selfs:>8s} {'transv. max (>2 %)':>18s}"
     )
     for src in args.sources:
         rows = rows_of(ROOT / src)
-        pairs = swap_pairs(rows, include_self=True, reflected=False)
+        pairs = swap_pairs(rows, include_self=True, reflected=False, transform=t)
         for pk in ("SC", "BCC", "FCC"):
             two = [(a, b) for a, b in pairs if a["packing"] == pk and a is not b]
             one = [(a, b) for a, b in pairs if a["packing"] == pk and a is b]
@@ -64,8 +74,8 @@ def main(argv=None) -> int:
             away = [
                 abs(a["fem_drag"] / b["fem_drag"] - 1) for a, b in two if abs(a["fem_drag"]) > 1e-4
             ]
-            t2 = np.array([transverse(a, b) for a, b in two] or [np.nan])
-            t1 = np.array([transverse(a, b) for a, b in one] or [np.nan])
+            t2 = np.array([transverse(a, b, t) for a, b in two] or [np.nan])
+            t1 = np.array([transverse(a, b, t) for a, b in one] or [np.nan])
             print(
                 f"{src:36s} {pk:4s} {len(two):5d} {100 * np.median(away or [np.nan]):6.3f}%"
                 f" {100 * np.percentile(rel, 95) if len(rel) else np.nan:6.3f}%"
@@ -75,7 +85,7 @@ def main(argv=None) -> int:
             )
     print(
         "# |r| = |fem_drag(a) / fem_drag(b) - 1|; transverse mismatch relative to |F(a)|; "
-        "on x = z: cells mapped onto themselves"
+        f"{selfs}: cells mapped onto themselves"
     )
     return 0
 

@@ -531,11 +531,19 @@ def test_cli_train_and_evaluate(tmp_path):
     )  # fmt: skip
     assert r.returncode == 0, r.stderr
     ev = json.loads(r.stdout)
-    assert ev["same_data_as_training"] is True
+    assert ev["same_data_as_training"] is True and ev["same_cases_as_training"] is True
     assert {"train", "val", "test", "all", "extra"} <= set(ev["evaluation"]["sets"])
     for f in ev["figures"]:
         assert Path(f).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     assert any(f.endswith("training_curve.png") for f in ev["figures"])
+    # the same rows in a file with an added column: the same cases, not the same file
+    text = data.read_text().splitlines()
+    wider = tmp_path / "wider.csv"
+    wider.write_text("\n".join([text[0] + ",note"] + [t + "," for t in text[1:]]) + "\n")
+    r = _dragnet("evaluate", "--model", str(model), "--data", str(wider), "--json")
+    assert r.returncode == 0, r.stderr
+    ev = json.loads(r.stdout)
+    assert (ev["same_data_as_training"], ev["same_cases_as_training"]) == (False, True)
 
 
 def test_log_target_leaves_out_nonpositive_drags_and_says_so(tmp_path, caplog):

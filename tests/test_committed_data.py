@@ -226,7 +226,7 @@ def test_reflected_records_are_the_mirror_images_of_solved_records_of_their_fold
             src = good.get(src_id)
             assert src is not None, f"{folder.name}/{rec['case_id']}: no record {src_id}"
             assert src["status"] == "ok" and not src.get("reflected_from"), src_id
-            want = reflect_record(src, rec, rec["clearance"])
+            want = reflect_record(src, rec, rec["clearance"], rec.get("reflection"))
             diff = {k for k in set(want) | set(rec) if k not in skip and want.get(k) != rec.get(k)}
             assert not diff, (rec["case_id"], sorted(diff))
             n += 1
@@ -252,7 +252,8 @@ def test_surface_integral_balance_meets_the_half_percent_target():
 _ERR_MEDIAN, _ERR_WORST = 0.0032, 0.0104
 
 
-def test_cells_related_by_the_x_z_swap_feel_the_same_forces():
+@pytest.mark.parametrize("transform", ["xz", "y"])
+def test_cells_related_by_a_symmetry_feel_the_same_forces(transform):
     # Swapping x and z maps a cell of each packing onto another cell (the skeleton and its
     # necks are symmetric, the flow runs along y, x and z faces carry the same condition), and
     # the Table 5.1 grid holds both cells of many such pairs; a cell on x = z maps onto itself.
@@ -262,20 +263,26 @@ def test_cells_related_by_the_x_z_swap_feel_the_same_forces():
     # is Fz of the other within 5 % of |F| (transverse forces have no error estimate; the
     # BCC and FCC pairs reach 0.9 %, near-stagnant SC pairs more, within the floor;
     # benchmarks/swap_pairs.py), which a wrong reflection or sign
-    # convention would exceed many times over.
-    from dragnet.dataset import swap_pairs
+    # convention would exceed many times over. The same for the mirror image in y = L/2 with
+    # the flow reversed (transform "y": Stokes flow is reversible; Fx and Fz change sign, and a
+    # cell on y = L/2 is its own image, so there Fx = Fz = 0).
+    from dragnet.dataset import map_force, swap_pairs
 
     folder = DATA / "sweeps" / "table51-v2"
     if not folder.is_dir():
         pytest.skip("no recomputed grid is committed")
     good, _ = scan_records(folder)
     ok = [r for r in good.values() if r["status"] == "ok"]
-    pairs = swap_pairs(ok, include_self=True, reflected=False)  # independent solves only
+    # independent solves only
+    pairs = swap_pairs(ok, include_self=True, reflected=False, transform=transform)
     two = [(a, b) for a, b in pairs if a is not b]
-    assert len(two) >= 100, f"only {len(two)} x-z swap pairs in {folder}"
+    assert len(two) >= 100, f"only {len(two)} {transform} pairs in {folder}"
     # near-stagnant placements (the Moffatt-eddy corners by the necks, |drag| ~ 1e-6 ΔP L²)
-    # carry an absolute error of that order: a floor of 1e-6 ΔP L² on every bound
-    floor = 1e-6
+    # carry an absolute error of that order: a floor of 1e-6 ΔP L² on the drags; on the
+    # transverse mismatch, which holds two solves' errors (twice one's on a cell that is its
+    # own image, where the exact value is 0), 5e-6 ΔP L² (the largest, 4.3e-6 ΔP L², on three
+    # SC cells on y = L/2 by the contacts, drags 1e-5 to 5e-5 ΔP L², Fx 4-11 % of |F|)
+    floor, floor_t = 1e-6, 5e-6
     for a, b in pairs:
         da, db = a["fem_drag"], b["fem_drag"]
         assert abs(da - db) <= 2 * _ERR_WORST * max(abs(da), abs(db)) + floor, (
@@ -283,8 +290,9 @@ def test_cells_related_by_the_x_z_swap_feel_the_same_forces():
             da / db - 1,
         )
         size = math.hypot(a["fem_fx"], a["fem_fy"], a["fem_fz"])
-        mismatch = max(abs(a["fem_fx"] - b["fem_fz"]), abs(a["fem_fz"] - b["fem_fx"]))
-        assert mismatch <= 0.05 * size + floor * a["dp"] * a["L"] ** 2, (
+        fx, _, fz = map_force((a["fem_fx"], a["fem_fy"], a["fem_fz"]), transform)
+        mismatch = max(abs(b["fem_fx"] - fx), abs(b["fem_fz"] - fz))
+        assert mismatch <= 0.05 * size + floor_t * a["dp"] * a["L"] ** 2, (
             a["case_id"],
             b["case_id"],
             mismatch / size,

@@ -519,7 +519,14 @@ def test_status_counts_every_record_state_without_solving(tmp_path):
     sweep = Sweep(out, cases, resolution=mp, clearance=CLEARANCE, progress=False)
     st = sweep.status()
     assert st.counts == dict(
-        ok=1, failed=1, missing=1, corrupt=1, other_settings=1, meshed_otherwise=2, other_case=1
+        ok=1,
+        failed=1,
+        missing=1,
+        corrupt=1,
+        other_settings=1,
+        meshed_otherwise=2,
+        stale_image=0,
+        other_case=1,
     )
     assert (st.total, st.to_run, st.complete) == (8, 5, False)
     # the estimate: the median time of the ok records of the packing (of its kind if known)
@@ -550,9 +557,14 @@ def test_status_counts_every_record_state_without_solving(tmp_path):
     assert r.returncode == 2 and "holds a dataset with other settings" in r.stderr, r.stderr
 
 
-def _image(case):
-    """The x <-> z image of a case."""
-    return _case(case.packing, case.d, case.z, case.y, case.x)
+def _image(case, transform="xz", L=0.01):
+    """The image of a case under a symmetry of the cell problem."""
+    x, y, z = case.x, case.y, case.z
+    if transform in ("y", "xz+y"):
+        y = round(L - y, 10)
+    if transform in ("xz", "xz+y"):
+        x, z = z, x
+    return _case(case.packing, case.d, x, y, z)
 
 
 def _solved_like(case, mp, **fem):
@@ -566,52 +578,77 @@ def _solved_like(case, mp, **fem):
     return rec
 
 
-#: an SC grid case off the planes x = z, x = L/2 and z = L/2, and its image
+#: an SC grid case off the planes x = z, x = L/2, z = L/2 and y = L/2
 SC_A = _case("SC", 1e-4, 0.0055, 0.0035, 0.006)
-SC_B = _image(SC_A)
 
 
-def test_reflect_record_is_the_mirror_image_of_its_source_and_refuses_other_cells(tmp_path):
+@pytest.mark.parametrize(
+    "transform, forces, mirror",
+    [
+        ("xz", (-2e-9, 5e-8, 1e-9), "x"),
+        ("y", (-1e-9, 5e-8, 2e-9), "z"),
+        ("xz+y", (2e-9, 5e-8, -1e-9), "x"),
+    ],
+)
+def test_reflect_record_is_the_image_of_its_source_and_refuses_other_cells(
+    tmp_path, transform, forces, mirror
+):
     from dragnet.dataset import reflect_record
     from dragnet.unitcells import MeshParams
 
     mp = MeshParams(scale=1.7)
     fem = dict(fem_drag=0.25, fem_fx=1e-9, fem_fy=5e-8, fem_fz=-2e-9, mirror="z", n_cells=7)
     src = _solved_like(SC_A, mp, **fem)
-    rec = reflect_record(src, SC_B)
-    assert rec["case_id"] == SC_B.case_id and rec["reflected_from"] == SC_A.case_id
-    assert (rec["x"], rec["y"], rec["z"]) == (SC_B.x, SC_B.y, SC_B.z)
-    assert (rec["fem_fx"], rec["fem_fy"], rec["fem_fz"]) == (-2e-9, 5e-8, 1e-9)
-    assert rec["mirror"] == "x" and rec["fem_drag"] == 0.25 and rec["n_cells"] == 7
-    own = UnitCell(SC_B.params(clearance=CLEARANCE)).features()
+    b = _image(SC_A, transform)
+    rec = reflect_record(src, b)
+    assert rec["case_id"] == b.case_id and rec["reflected_from"] == SC_A.case_id
+    assert rec["reflection"] == transform
+    assert (rec["x"], rec["y"], rec["z"]) == (b.x, b.y, b.z)
+    assert (rec["fem_fx"], rec["fem_fy"], rec["fem_fz"]) == forces
+    assert rec["mirror"] == mirror and rec["fem_drag"] == 0.25 and rec["n_cells"] == 7
+    own = UnitCell(b.params(clearance=CLEARANCE)).features()
     assert {k: rec[k] for k in own} == own  # computed for the image's own cell
-    assert (rec["dx"], rec["dy"], rec["dz"]) == pytest.approx((src["dz"], src["dy"], src["dx"]))
+    # the offsets to the nearest large sphere map as the positions do
+    sign_y = -1 if "y" in transform else 1
+    dx, dy, dz = src["dx"], sign_y * src["dy"], src["dz"]
+    if "xz" in transform:
+        dx, dz = dz, dx
+    assert (rec["dx"], rec["dy"], rec["dz"]) == pytest.approx((dx, dy, dz), abs=1e-15)
     assert set(COLUMNS) <= set(rec)
+    times = ("started", "finished", "wall_time_s")
+    again = reflect_record(src, b, transform=transform)  # the map named: the same record
+    assert {k: v for k, v in again.items() if k not in times} == {
+        k: v for k, v in rec.items() if k not in times
+    }
     # a valid record file (checksum), read back unchanged
     back = read_record(write_record(tmp_path, rec))
     assert {k: v for k, v in back.items() if k != "checksum"} == rec
     with pytest.raises(ValueError, match="only ok records"):
-        reflect_record(dict(src, status="failed"), SC_B)
+        reflect_record(dict(src, status="failed"), b)
     with pytest.raises(ValueError, match="itself the image of"):
         reflect_record(rec, SC_A)
-    with pytest.raises(ValueError, match="is not the x <-> z image"):
+    with pytest.raises(ValueError, match="placement of .* itself"):
         reflect_record(src, SC_A)
-    with pytest.raises(ValueError, match="is not the x <-> z image"):
-        reflect_record(src, _case("SC", 2e-4, SC_B.x, SC_B.y, SC_B.z))
-    on_diagonal = _case("SC", 1e-4, 0.0055, 0.0035, 0.0055)
-    with pytest.raises(ValueError, match="lies on x = z"):
-        reflect_record(_solved_like(on_diagonal, mp, **fem), on_diagonal)
+    other = next(t for t in ("xz", "y") if t != transform)
+    with pytest.raises(ValueError, match=f"is not the image of .* under '{other}'"):
+        reflect_record(src, b, transform=other)
+    with pytest.raises(ValueError, match="is not an image of"):
+        reflect_record(src, _case("SC", 2e-4, b.x, b.y, b.z))
+    with pytest.raises(ValueError, match="under any of"):
+        reflect_record(src, _case("SC", 1e-4, b.x, 0.0045, b.z))
     with pytest.raises(ValueError, match="porosity"):  # not the cell it claims to be
-        reflect_record(dict(src, porosity=src["porosity"] * (1 + 1e-9)), SC_B)
+        reflect_record(dict(src, porosity=src["porosity"] * (1 + 1e-9)), b)
 
 
-def test_a_reflect_sweep_solves_one_cell_of_each_pair(tmp_path):
+def test_a_reflect_sweep_solves_one_cell_of_each_orbit(tmp_path):
+    from dragnet.dataset._record import record_settings
     from dragnet.unitcells import MeshParams, table51_cases
 
     mp = MeshParams(scale=1.7)
-    grid = [c for c in table51_cases("SC", clearance=CLEARANCE) if c.x < c.z][:3]
-    (a, c, f), (b, d, g) = grid, [_image(x) for x in grid]
-    e = next(c for c in table51_cases("SC", clearance=CLEARANCE) if c.x == c.z)
+    grid = table51_cases("SC", clearance=CLEARANCE)
+    off = [c for c in grid if c.x < c.z and c.y < 0.005][:3]
+    (a, c, f), (b, d, g) = off, [_image(x) for x in off]
+    e = next(c for c in grid if c.x == c.z and c.y == 0.005)  # its own image under all maps
     out = tmp_path / "s"
     fem = dict(fem_drag=0.25, fem_fx=1e-9, fem_fy=5e-8, fem_fz=-2e-9, mirror="none")
     write_record(out / "records", _solved_like(c, mp, wall_time_s=30.0, **fem))
@@ -619,32 +656,48 @@ def test_a_reflect_sweep_solves_one_cell_of_each_pair(tmp_path):
     kw = dict(resolution=mp, clearance=CLEARANCE, progress=False)
     cases = [a, b, c, d, e, f, g]
     st = Sweep(out, cases, reflect=True, **kw).status()
-    # a and b both to run: a is solved, b reflected after it; d is the image of the ok c;
-    # e is its own image; f failed, so its image g is solved
+    # a and b both to run: a is solved, b imaged after it; d is the image of the ok c; e is
+    # its own image; f failed, so its image g is solved
     assert (st.to_run, st.to_reflect) == (3, 2) and st.estimated_s == pytest.approx(3 * 30.0)
-    assert "3 to run and 2 to reflect" in st.format()
+    assert "3 to run and 2 to image" in st.format()
     plain = Sweep(out, cases, **kw).status()
     assert (plain.to_run, plain.to_reflect) == (5, 0)
-    # a run of the ok case and its image solves nothing: the image is written at the start
-    s = Sweep(out, [c, d], reflect=True, **kw).run()
-    assert (s.done, s.reflected, s.skipped, s.complete) == (0, 1, 1, True)
-    assert "1 reflected (x <-> z)" in s.format()
+    # a whole orbit: one solve for four cells
+    orbit = [a, *(_image(a, t) for t in ("xz", "y", "xz+y"))]
+    assert len({o.case_id for o in orbit}) == 4
+    st = Sweep(out, orbit, reflect=True, **kw).status()
+    assert (st.to_run, st.to_reflect) == (1, 3)
+    sweep = Sweep(out, orbit, reflect=True, **kw)
+    solve, now, later = sweep._reflection_plan(orbit, record_settings(sweep._settings()))
+    assert solve == [a] and now == [] and later == {a.case_id: orbit[1:]}
+    # a run of the ok case and its images solves nothing: the images are written at the start
+    c_orbit = [c, d, _image(c, "y"), _image(c, "xz+y")]
+    s = Sweep(out, c_orbit, reflect=True, **kw).run()
+    assert (s.done, s.reflected, s.skipped, s.complete) == (0, 3, 1, True)
+    assert "3 imaged (symmetry)" in s.format()
     rd = read_record(out / "records" / f"{d.case_id}.json")
-    assert rd["reflected_from"] == c.case_id and rd["fem_fz"] == 1e-9
+    assert rd["reflected_from"] == c.case_id and rd["fem_fz"] == 1e-9 and rd["reflection"] == "xz"
+    ry = read_record(out / "records" / f"{c_orbit[2].case_id}.json")
+    assert ry["reflection"] == "y" and (ry["fem_fx"], ry["fem_fz"]) == (-1e-9, 2e-9)
     rc = read_record(out / "records" / f"{c.case_id}.json")
     assert len(swap_pairs([rc, rd])) == 1 and swap_pairs([rc, rd], reflected=False) == []
-    st = Sweep(out, [c, d], **kw).status()  # counted as done by any sweep
-    assert st.complete and st.reflected == 1 and "(1 x <-> z images)" in st.format()
-    again = Sweep(out, [c, d], reflect=True, **kw).run()
-    assert (again.reflected, again.skipped) == (0, 2)
-    # a reflection is never the source of another, and a missing source is solved again,
-    # its old image renewed after the solve
+    st = Sweep(out, c_orbit, **kw).status()  # counted as done by any sweep
+    assert st.complete and st.reflected == 3 and "(3 of them images)" in st.format()
+    again = Sweep(out, c_orbit, reflect=True, **kw).run()
+    assert (again.reflected, again.skipped) == (0, 4)
+    # an image does not outlive its source: a lost source makes its images stale, and the
+    # orbit is solved and imaged anew
     (out / "records" / f"{c.case_id}.json").unlink()
-    sweep = Sweep(out, [c, d], reflect=True, **kw)
-    from dragnet.dataset._record import record_settings
-
-    solve, now, later = sweep._reflection_plan([c], record_settings(sweep._settings()))
-    assert solve == [c] and now == [] and later == {c.case_id: d}
+    st = Sweep(out, c_orbit, reflect=True, **kw).status()
+    assert st.counts["stale_image"] == 3 and (st.to_run, st.to_reflect) == (1, 3)
+    rows = read_dataset_csv(consolidate(out, out / "d.csv").csv)
+    assert not [r for r in rows if r["case_id"] in {m.case_id for m in c_orbit}]
+    # nor one whose source changed since (a run without --reflect solved it again)
+    write_record(out / "records", _solved_like(c, mp, wall_time_s=30.0, **dict(fem, fem_drag=0.3)))
+    st = Sweep(out, c_orbit, reflect=True, **kw).status()
+    assert st.counts["stale_image"] == 3 and (st.to_run, st.to_reflect) == (0, 3)
+    with pytest.raises(ValueError, match="reflect=True needs mode='cell'"):
+        Sweep(out, c_orbit, reflect=True, resolution=mp, mode="periodic")
     # the CLI
     src = cases_csv(tmp_path / "c.csv", [a, b])
     r = run_cli("--cases", src, "--out", tmp_path / "n", "--reflect", "--status", "--json")
@@ -652,6 +705,65 @@ def test_a_reflect_sweep_solves_one_cell_of_each_pair(tmp_path):
     assert (json.loads(r.stdout)["to_run"], json.loads(r.stdout)["to_reflect"]) == (1, 1)
     r = run_cli("--consolidate-only", "--out", out, "--reflect")
     assert r.returncode == 2 and "--reflect chooses how cases are solved" in r.stderr
+
+
+def test_a_reflect_run_solves_another_cell_when_a_source_fails_or_an_image_cannot_be_made(
+    tmp_path, monkeypatch
+):
+    from dragnet.dataset import _symmetry
+    from dragnet.dataset._record import failed_record
+    from dragnet.unitcells import MeshParams, table51_cases
+
+    mp = MeshParams(scale=1.7)
+    a = next(c for c in table51_cases("SC", clearance=CLEARANCE) if c.x < c.z and c.y < 0.005)
+    orbit = [a, *(_image(a, t) for t in ("xz", "y", "xz+y"))]
+    fem = dict(fem_drag=0.25, fem_fx=1e-9, fem_fy=5e-8, fem_fz=-2e-9, mirror="none")
+    kw = dict(resolution=mp, clearance=CLEARANCE, progress=False, reflect=True)
+    calls, fails = [], set()
+
+    def fake_execute(self, pools, todo, on_record):  # solves without meshing
+        for case in todo:
+            calls.append(case.case_id)
+            if case.case_id in fails:
+                on_record(failed_record(case, mp, CLEARANCE, "cell", "RuntimeError: injected"))
+            else:
+                on_record(dict(_solved_like(case, mp, **fem), wall_time_s=1.0))
+
+    monkeypatch.setattr(Sweep, "_execute", fake_execute)
+    # the source fails: another cell of the orbit is solved in the same run, and the failed
+    # cell imaged with the others
+    fails.add(a.case_id)
+    s = Sweep(tmp_path / "f", orbit, **kw).run()
+    assert calls == [a.case_id, orbit[1].case_id]
+    assert (s.done, s.failed, s.reflected, s.complete) == (1, 1, 3, True)
+    recs = _records(tmp_path / "f")
+    assert recs[a.case_id]["reflected_from"] == orbit[1].case_id
+    # both fail: the rest is left for the next run, which does not call the run complete
+    calls.clear()
+    fails.add(orbit[1].case_id)
+    s = Sweep(tmp_path / "ff", orbit, **kw).run()
+    assert calls == [a.case_id, orbit[1].case_id] and s.reflected == 0
+    assert s.left == sorted(m.case_id for m in orbit[2:]) and not s.complete
+    assert "left for the next run: 2 cases" in s.format()
+    # an image that cannot be made: its cell is solved instead
+    calls.clear()
+    fails.clear()
+    real = _symmetry.reflect_record
+
+    def picky(source, case, *args, **kwargs):
+        if _case_id(case) == orbit[2].case_id:
+            raise ValueError("injected")
+        return real(source, case, *args, **kwargs)
+
+    monkeypatch.setattr(_symmetry, "reflect_record", picky)
+    s = Sweep(tmp_path / "u", orbit, **kw).run()
+    assert calls == [a.case_id, orbit[2].case_id]
+    assert (s.done, s.reflected, s.complete) == (2, 2, True)
+    assert not _records(tmp_path / "u")[orbit[2].case_id].get("reflected_from")
+
+
+def _case_id(case):
+    return case["case_id"] if isinstance(case, dict) else case.case_id
 
 
 def test_cli_case_sources_and_bad_input(tmp_path):
@@ -926,33 +1038,37 @@ def test_cli_symmetry_reaches_the_solve(tmp_path):
 @pytest.mark.fem
 def test_a_reflected_record_matches_an_independent_solve_of_its_cell(tmp_path):
     # GOOD[0] lies on z = L/2, its image on x = L/2: both solved on half a cell
-    a, b = GOOD[0], _image(GOOD[0])
+    a = GOOD[0]
+    orbit = [a, *(_image(a, t) for t in ("xz", "y", "xz+y"))]
     kw = dict(resolution=RES, clearance=CLEARANCE, progress=False, symmetry=True)
     out = tmp_path / "r"
-    s = Sweep(out, [a, b], reflect=True, **kw).run()
-    assert (s.done, s.reflected, s.complete) == (1, 1, True)
+    s = Sweep(out, orbit, reflect=True, **kw).run()
+    assert (s.done, s.reflected, s.complete) == (1, 3, True)
     recs = _records(out)
-    ra, rb = recs[a.case_id], recs[b.case_id]
-    assert rb["reflected_from"] == a.case_id and not ra.get("reflected_from")
-    assert (ra["mirror"], rb["mirror"]) == ("z", "x")
-    # the swap is a symmetry of the problem: the image's own solve (another mesh) agrees
-    Sweep(tmp_path / "own", [b], **kw).run()
-    own = _records(tmp_path / "own")[b.case_id]
-    assert own["mirror"] == "x"
-    # coarse meshes of the two halves: measured 0.6 % apart in the drag, 0.2 % of |F| in Fz
-    assert rb["fem_drag"] == pytest.approx(own["fem_drag"], rel=0.02)
-    size = math.hypot(own["fem_fx"], own["fem_fy"], own["fem_fz"])
-    for k in ("fem_fx", "fem_fy", "fem_fz"):  # Fx of the image is Fz of the source
-        assert abs(rb[k] - own[k]) <= 0.03 * size, k
-    assert abs(own["fem_fx"]) <= 1e-12 * size  # centred on x = L/2
-    assert rb["porosity_mesh"] == pytest.approx(own["porosity_mesh"], abs=2e-4)
-    for k in ("porosity", "cgm_v", "cgm_s", "dx", "dy", "dz"):
-        assert rb[k] == pytest.approx(own[k], rel=1e-12, abs=1e-15), k
+    ra = recs[a.case_id]
+    assert not ra.get("reflected_from") and ra["mirror"] == "z"
+    # each map is a symmetry of the problem: an image's own solve (another mesh) agrees
+    Sweep(tmp_path / "own", orbit[1:3], **kw).run()
+    owns = _records(tmp_path / "own")
+    for b, mirror in zip(orbit[1:3], ("x", "z"), strict=True):
+        rb, own = recs[b.case_id], owns[b.case_id]
+        assert rb["reflected_from"] == a.case_id and rb["mirror"] == own["mirror"] == mirror
+        # coarse meshes of two halves: measured 0.6 % (xz) and 0.3 % (y) apart in the drag,
+        # at most 0.6 % of |F| in a component
+        assert rb["fem_drag"] == pytest.approx(own["fem_drag"], rel=0.02), b.case_id
+        size = math.hypot(own["fem_fx"], own["fem_fy"], own["fem_fz"])
+        for k in ("fem_fx", "fem_fy", "fem_fz"):  # the transverse forces mapped
+            assert abs(rb[k] - own[k]) <= 0.03 * size, (b.case_id, k)
+        assert rb["porosity_mesh"] == pytest.approx(own["porosity_mesh"], abs=2e-4)
+        for k in ("porosity", "cgm_v", "cgm_s", "dx", "dy", "dz"):
+            assert rb[k] == pytest.approx(own[k], rel=1e-12, abs=1e-15), k
     rows = {r["case_id"]: r for r in read_dataset_csv(consolidate(out, out / "d.csv").csv)}
-    assert (rows[a.case_id]["reflected_from"], rows[b.case_id]["reflected_from"]) == (
-        "",
-        a.case_id,
-    )
+    assert [(rows[o.case_id]["reflected_from"], rows[o.case_id]["reflection"]) for o in orbit] == [
+        ("", ""),
+        (a.case_id, "xz"),
+        (a.case_id, "y"),
+        (a.case_id, "xz+y"),
+    ]
 
 
 @pytest.mark.fem

@@ -88,19 +88,33 @@ def run(args: argparse.Namespace) -> int:
     ev = evaluate_model(model, data, extra)
     figures = write_figures(model, ev, args.figures) if args.figures is not None else []
     meta = model.metadata.get("data", {})
+    same_file = data.sha256 == meta.get("sha256")
+    # the same rows in a file that changed otherwise (e.g. a column added to the schema);
+    # training leaves out the rows with a nonpositive target
+    from dragnet.ann._data import case_ids_sha256
+
+    left_out = set(meta.get("nonpositive_target_left_out") or ())
+    used = [c for c in data.case_ids if c not in left_out]
+    same_cases = case_ids_sha256(used) == meta.get("case_ids_sha256")
     if args.json:
         print_json(
             {
                 "model": str(args.model) if args.model else "default",
                 "data": str(args.data),
                 "data_sha256": data.sha256,
-                "same_data_as_training": data.sha256 == meta.get("sha256"),
+                "same_data_as_training": same_file,
+                "same_cases_as_training": same_cases,
                 "evaluation": ev.as_dict(),
                 "figures": figures,
             }
         )
         return 0
-    same = "the training data" if data.sha256 == meta.get("sha256") else "not the training data"
+    if same_file:
+        same = "the training data"
+    elif same_cases:
+        same = "the training data's cases; the file differs from the one trained on"
+    else:
+        same = "not the training data"
     print(f"model {args.model or 'default'} on {args.data} ({data.y.size} rows; {same})")
     print(ev.table())
     for f in figures:

@@ -106,11 +106,11 @@ def register(subparsers) -> argparse.ArgumentParser:
     g.add_argument(
         "--reflect",
         action="store_true",
-        help="of two cases that the x <-> z swap maps onto each other (same packing and d, "
-        "small sphere at (x, y, z) and (z, y, x)), solve one and write the other's record as "
-        "its mirror image, Fx and Fz exchanged (the column reflected_from names the source; "
-        "about 40 %% fewer solves on the SC grid); a re-run counts solved and reflected "
-        "records alike",
+        help="solve one cell of each group of cases that a symmetry of the problem maps onto "
+        "each other (the x <-> z swap; the mirror image in y = L/2 with the flow reversed) "
+        "and write the others' records as its images, the transverse forces mapped (columns "
+        "reflected_from, reflection; up to four cases per solve, see data/README.md); a "
+        "re-run counts solved and imaged records alike; cell mode only",
     )
     g.add_argument("--workers", type=int, default=1, help="worker processes of the local executor")
     g.add_argument(

@@ -9,8 +9,10 @@
   :meth:`Sweep.status` says where a sweep stands without solving anything.
 - :func:`consolidate`: every valid record -> one CSV sorted by case_id.
 - :func:`relabel_resolutions`: a folder's records named after their own mesh settings.
-- :func:`swap_pairs`: rows whose cells the x <-> z swap maps onto each other (a check);
-  :func:`reflect_record`: the record of one such cell from the other's (``Sweep(reflect=True)``).
+- Symmetries of the cell problem (x <-> z swap; mirror image in y = L/2 with the flow
+  reversed): :func:`swap_pairs` (rows whose cells a map takes onto each other: a check),
+  :func:`reflect_record` (the record of an image cell from a solved one's,
+  ``Sweep(reflect=True)``), :func:`image_key`, :func:`map_force`.
 
 Importing this package is cheap (not even numpy): the names are loaded from the private modules
 on first use, so that a worker process can set its thread counts before numpy, PETSc and gmsh
@@ -39,7 +41,7 @@ if TYPE_CHECKING:  # pragma: no cover - for linters and type checkers
         scan_records,
         sweep_lock,
     )
-    from ._symmetry import reflect_record, swap_key, swap_pairs
+    from ._symmetry import image_key, map_force, reflect_record, swap_pairs
 
 __all__ = [
     "CASE_STATES",
@@ -56,6 +58,8 @@ __all__ = [
     "SweepSummary",
     "consolidate",
     "grid_cases",
+    "image_key",
+    "map_force",
     "random_cases",
     "read_cases_csv",
     "read_dataset_csv",
@@ -66,7 +70,6 @@ __all__ = [
     "run_case",
     "scan_records",
     "schema_markdown",
-    "swap_key",
     "swap_pairs",
     "sweep_lock",
     "unique_cases",
@@ -100,7 +103,7 @@ _WHERE = {
         ),
         "_sweep",
     ),
-    **dict.fromkeys(("reflect_record", "swap_key", "swap_pairs"), "_symmetry"),
+    **dict.fromkeys(("image_key", "map_force", "reflect_record", "swap_pairs"), "_symmetry"),
 }
 
 

@@ -115,6 +115,32 @@ def _stale_reason(rec: dict, manifest: dict | None) -> str | None:
     return None if why is None else why[1]
 
 
+def _standing_images(rows: list[dict], good: dict, stale: dict) -> tuple[list[dict], dict]:
+    """The rows without the images whose source does not stand, and ``stale`` with them.
+
+    ``Sweep``'s ``stale_image`` rule: an image (``reflected_from``) stands when its source
+    has a record that stands, is a solved ok record and holds the values the image took.
+    """
+    from ._symmetry import image_mismatch
+
+    keep = []
+    for r in rows:
+        src_id = r.get("reflected_from") if r.get("status") == "ok" else None
+        src = good.get(src_id) if src_id else None
+        why = None
+        if src_id and (src is None or src_id in stale):
+            why = f"its source {src_id} has no record that stands"
+        elif src_id and (src.get("status") != "ok" or src.get("reflected_from")):
+            why = f"its source {src_id} is not a solved ok record"
+        elif src_id and image_mismatch(src, r):
+            why = f"its source {src_id} holds other values"
+        if why is None:
+            keep.append(r)
+        else:
+            stale[r["case_id"]] = why
+    return keep, stale
+
+
 def _read_manifest(out_dir: Path) -> dict | None:
     path = out_dir / MANIFEST_NAME
     if not path.is_file():
@@ -205,6 +231,7 @@ def consolidate(
             rows.append(good[k])
         else:
             stale[good[k]["case_id"]] = why
+    rows, stale = _standing_images(rows, good, stale)
     if stale:
         first = next(iter(stale.items()))
         log.warning(

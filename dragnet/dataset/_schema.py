@@ -7,8 +7,8 @@ from dataclasses import dataclass
 __all__ = ["Column", "SCHEMA", "COLUMNS", "RECORD_VERSION", "schema_markdown"]
 
 #: Version of the record layout; stored in every record file. 2 added ``mirror`` (records of
-#: version 1 were all solved on the whole cell), 3 ``reflected_from`` (records of earlier
-#: versions were all solved).
+#: version 1 were all solved on the whole cell), 3 ``reflected_from`` and ``reflection``
+#: (records of earlier versions were all solved).
 RECORD_VERSION = 3
 
 
@@ -169,10 +169,19 @@ _COLUMNS = (
         "reflected_from",
         "str",
         "",
-        "`case_id` of the cell whose solve this row is the x <-> z mirror image of (`dragnet "
-        "generate --reflect`: the swap maps that cell onto this one, so its FEM values are "
-        "this cell's with `fem_fx` and `fem_fz` exchanged and `mirror` x <-> z; the geometric "
-        "columns are computed for this cell); empty for a cell solved itself",
+        "`case_id` of the solved cell this row is an image of (`dragnet generate --reflect`: "
+        "a symmetry of the problem, `reflection`, maps that cell and its Stokes flow onto this "
+        "one, so its FEM values stand for this cell, the transverse forces and mirror planes "
+        "mapped; the geometric columns are computed for this cell); empty for a cell solved "
+        "itself",
+    ),
+    Column(
+        "reflection",
+        "str",
+        "",
+        "the map of `reflected_from`: `xz` (x <-> z swap: `fem_fx` <-> `fem_fz`, mirror planes "
+        "x <-> z), `y` (mirror image in y = L/2 with the flow reversed: `fem_fx`, `fem_fz` "
+        "negated) or `xz+y` (both); empty for a cell solved itself",
     ),
     Column(
         "clearance",

@@ -146,8 +146,8 @@ class SweepSummary:
     recomputed_corrupt : int
         Cases whose record file was invalid (truncated, checksum mismatch) and was recomputed.
     reflected : int
-        Cases written by this run as the x <-> z mirror image of an ok record (``reflect``),
-        not solved.
+        Cases written by this run as the image of a solved ok record under a symmetry of the
+        problem (``reflect``), not solved.
     balance_error : dict
         Quantiles (n, min, p50, p90, p99, max) of ``balance_error`` over the ``ok`` cases of
         the sweep (solved now or before).
@@ -155,9 +155,13 @@ class SweepSummary:
         Duration of the run [s].
     failed_cases : list of str
         case_id of every case of the sweep whose record is ``failed``.
+    left : list of str
+        case_id of the cases this run left without a record (``reflect``: images whose
+        source failed twice in the run); the next run solves them.
     settings : dict
         resolution, clearance, mode, stokes (other StokesParams fields), executor, workers,
-        symmetry (mirror planes used where a cell has them).
+        symmetry (mirror planes used where a cell has them), reflect (images of solved
+        cells written).
     csv : str or None
         Consolidated CSV, when one was written.
     """
@@ -173,13 +177,14 @@ class SweepSummary:
     balance_error: dict = dataclasses.field(default_factory=dict)
     wall_time_s: float = 0.0
     failed_cases: list = dataclasses.field(default_factory=list)
+    left: list = dataclasses.field(default_factory=list)
     settings: dict = dataclasses.field(default_factory=dict)
     csv: str | None = None
 
     @property
     def complete(self) -> bool:
         """Every case of the sweep has an ``ok`` record."""
-        return not self.failed_cases
+        return not self.failed_cases and not self.left
 
     def to_dict(self) -> dict:
         """Plain-JSON representation."""
@@ -196,7 +201,7 @@ class SweepSummary:
             f"{self.recomputed_corrupt} corrupt records recomputed; {self.wall_time_s:.1f} s",
         ]
         if self.reflected:
-            lines[0] = lines[0].replace(" done,", f" done, {self.reflected} reflected (x <-> z),")
+            lines[0] = lines[0].replace(" done,", f" done, {self.reflected} imaged (symmetry),")
         if be.get("n"):
             lines.append(
                 f"  balance error over {be['n']} ok cases: min {be['min']:.2e}, median "
@@ -206,6 +211,8 @@ class SweepSummary:
             shown = ", ".join(self.failed_cases[:10])
             more = f" (+{len(self.failed_cases) - 10} more)" if len(self.failed_cases) > 10 else ""
             lines.append(f"  failed: {shown}{more} (see {Path(self.out_dir) / LOG_NAME})")
+        if self.left:
+            lines.append(f"  left for the next run: {len(self.left)} cases")
         if self.csv:
             lines.append(f"  CSV: {self.csv}")
         return "\n".join(lines)
@@ -214,9 +221,11 @@ class SweepSummary:
 #: States of a case's record in a dataset folder (:meth:`Sweep.status`): ``ok`` and
 #: ``failed`` at this sweep's settings; ``missing``, ``corrupt`` (unreadable or checksum
 #: mismatch), ``other_settings`` (resolution name, clearance or mode differ) and
-#: ``meshed_otherwise`` (the resolution's name now meshes the case's packing otherwise) are
-#: solved by the next run; ``other_case`` (the record under this case id holds another
-#: packing, diameter or position: case ids reused for other placements) stops a run.
+#: ``meshed_otherwise`` (the resolution's name now meshes the case's packing otherwise) and
+#: ``stale_image`` (an image, ``reflected_from``, whose source is not a valid solved ``ok``
+#: record at these settings, or holds other values now) are solved (or imaged anew) by the
+#: next run; ``other_case`` (the record under this case id holds another packing, diameter or
+#: position: case ids reused for other placements) stops a run.
 CASE_STATES = (
     "ok",
     "failed",
@@ -224,6 +233,7 @@ CASE_STATES = (
     "corrupt",
     "other_settings",
     "meshed_otherwise",
+    "stale_image",
     "other_case",
 )
 #: Largest difference [m] of a stored diameter or coordinate from its case's (case ids round
@@ -254,10 +264,10 @@ class SweepStatus:
         Divide by the workers for the wall time; the records' times are those of their day's
         machine load (reflected records do not count: they were not solved).
     to_reflect : int
-        Cases the next run would write as x <-> z images instead of solving (``reflect``):
-        at its start, or after the solve of their image.
+        Cases the next run would write as images of solved records instead of solving
+        (``reflect``): at its start, or after the solve of their source.
     reflected : int
-        ``ok`` records that are x <-> z images (``reflected_from``).
+        ``ok`` records that are images of solved ones (``reflected_from``).
     """
 
     out_dir: str
@@ -282,13 +292,13 @@ class SweepStatus:
         """One human-readable line."""
         parts = ", ".join(
             f"{v} {k.replace('_', ' ')}"
-            + (f" ({self.reflected} x <-> z images)" if k == "ok" and self.reflected else "")
+            + (f" ({self.reflected} of them images)" if k == "ok" and self.reflected else "")
             for k, v in self.counts.items()
             if v
         )
         line = f"sweep {self.out_dir}: {self.total} cases: {parts or 'none'}; {self.to_run} to run"
         if self.to_reflect:
-            line += f" and {self.to_reflect} to reflect"
+            line += f" and {self.to_reflect} to image"
         planes = {k: v for k, v in self.mirror.items() if k != "none" and v}
         if planes:
             line += " (ok on mirror planes: " + ", ".join(f"{v} {k}" for k, v in planes.items())
@@ -460,21 +470,21 @@ class Sweep:
     symmetry : bool
         Solve a cell whose small sphere is centred on a mirror plane (x = L/2, z = L/2) on the
         part the planes leave, and rebuild the whole cell's forces by reflection
-        (``StokesParams(symmetry=True)``; 3–4 times faster on one plane, 7–10 on both). A
+        (``StokesParams(symmetry=True)``; 2.2–2.4 times faster for the same case). A
         way of solving, not a setting of the dataset: each record says what it used
         (``mirror``), and a re-run counts records solved either way as done (the two agree
         within the discretisation error, ``benchmarks/results/mirror_vs_whole.txt``).
         ``cell`` mode only.
     reflect : bool
-        Solve one cell of each pair of cases that the x <-> z swap maps onto each other
-        (:func:`~dragnet.dataset.swap_pairs`; the flow runs along y and the x and z faces carry
-        the same condition, so the Stokes solution of one is the other's with x and z
-        exchanged) and write the other's record as its mirror image
-        (:func:`~dragnet.dataset.reflect_record`, ``reflected_from``) once it is ok: a case
-        whose image has an ok record is reflected at the start; of two cases still to run,
-        the first in the sweep's order is solved. If that solve fails, its image is solved
-        by the next run. A way of solving, like ``symmetry``: a re-run counts solved and
-        reflected records alike. A cell on x = z is its own image and is solved.
+        Solve one cell of each orbit of cases under the symmetries of the cell problem (the
+        x <-> z swap and the mirror image in y = L/2 with the flow reversed, which map a cell
+        and its Stokes flow onto another: :mod:`dragnet.dataset._symmetry`) and write the
+        others' records as its images (:func:`~dragnet.dataset.reflect_record`,
+        ``reflected_from``, ``reflection``) once it is ok. An orbit with a solved ok record
+        is imaged at the start; else its first case to run in the sweep's order is solved
+        (if that fails, the next run solves another of the orbit). Up to four cases per
+        solve. A way of solving, like ``symmetry``: a re-run counts solved and imaged records
+        alike. ``cell`` mode only.
     """
 
     def __init__(
@@ -533,6 +543,8 @@ class Sweep:
         self.symmetry = symmetry
         if not isinstance(reflect, bool):
             raise ValueError(f"reflect={reflect!r} must be True or False")
+        if reflect and mode != "cell":
+            raise ValueError(f"reflect=True needs mode='cell', not mode={mode!r}")
         self.reflect = reflect
         from dragnet.stokes import StokesParams  # light: no dolfinx at import
 
@@ -650,11 +662,31 @@ class Sweep:
                 log.warning("record %s holds another placement", case.case_id)
             return "other_case", rec
         why = _recompute_reason(rec, mine, self._dp_mu, self.resolution)
+        if why is None and rec.get("status") == "ok" and rec.get("reflected_from"):
+            why = self._image_problem(rec, mine)
         if why is not None:
             if not quiet:
                 log.warning("record %s: %s; recomputing", case.case_id, why[1])
             return why[0], rec
         return ("ok" if rec.get("status") == "ok" else "failed"), rec
+
+    def _image_problem(self, rec: dict, mine: dict) -> tuple[str, str] | None:
+        """Why an image record does not stand: ``("stale_image", reason)``, else None."""
+        from ._symmetry import image_mismatch
+
+        src_id = rec["reflected_from"]
+        try:
+            src = read_record(self.records_dir / f"{src_id}.json")
+        except RecordError as e:
+            return "stale_image", f"its source {src_id} has no valid record ({e})"
+        if src.get("status") != "ok" or src.get("reflected_from"):
+            return "stale_image", f"its source {src_id} is not a solved ok record"
+        if _recompute_reason(src, mine, self._dp_mu, self.resolution) is not None:
+            return "stale_image", f"its source {src_id} is at other settings"
+        diff = image_mismatch(src, rec)
+        if diff:
+            return "stale_image", f"its source {src_id} holds other values ({', '.join(diff)})"
+        return None
 
     def _classify(self, summary: SweepSummary) -> tuple[list[GridCase], list[float], set[str]]:
         todo, balance, failed_before = [], [], set()
@@ -669,7 +701,8 @@ class Sweep:
                 summary.recomputed_corrupt += 1
             if state == "ok":
                 summary.skipped += 1
-                balance.append(rec.get("balance_error"))
+                if not rec.get("reflected_from"):  # an image repeats its source's
+                    balance.append(rec.get("balance_error"))
             elif state == "failed" and not self.retry_failed:
                 summary.skipped_failed += 1
                 failed_before.add(case.case_id)
@@ -686,34 +719,53 @@ class Sweep:
 
     def _reflection_plan(
         self, todo: list[GridCase], mine: dict
-    ) -> tuple[list[GridCase], list[tuple[GridCase, dict]], dict[str, GridCase]]:
+    ) -> tuple[list[GridCase], list[tuple[GridCase, dict]], dict[str, list[GridCase]]]:
         """Split the cases to run by how they get their record (``reflect``).
 
-        Returns ``(to solve, [(case, ok record of its image)] to reflect now, {case_id to
-        solve -> its image, to reflect once it is ok})``.
+        The cases of the sweep fall into orbits: the cells that the maps of
+        :data:`~dragnet.dataset._symmetry.TRANSFORMS` take onto each other. An orbit with a
+        solved ``ok`` record (at these settings: :meth:`_state`) gets images of it; else one
+        of its cases to run is solved (the first in the sweep's order, one without a failed
+        record if there is one) and the others are imaged once it is ok.
+
+        Returns ``(to solve, [(case, solved ok record)] to image now, {case_id to solve ->
+        the cases to image once it is ok})``.
         """
         if not self.reflect:
             return todo, [], {}
-        from ._symmetry import swap_key
+        from ._symmetry import TRANSFORMS, image_key
 
-        by_key = {swap_key(c): c for c in self.cases}
+        by_key: dict[tuple, list[GridCase]] = {}
+        for c in self.cases:
+            by_key.setdefault(image_key(c), []).append(c)
         pending = {c.case_id for c in todo}
-        solve, solving, now, later = [], set(), [], {}
+        planned: set[str] = set()
+        solve, now, later = [], [], {}
         for case in todo:
-            image = by_key.get(swap_key(case, swapped=True))
-            if image is not None and image is not case and image.case_id in pending:
-                if image.case_id in solving:
-                    later[image.case_id] = case  # its image comes first: solved, then reflected
-                    continue
-            elif image is not None and image is not case:
-                state, rec = self._state(image, mine, quiet=True)
-                if state == "ok" and not rec.get("reflected_from"):
-                    now.append((case, rec))
-                    continue
-                if state == "ok" and rec.get("reflected_from") == case.case_id:
-                    later[case.case_id] = image  # an image of this case's old record: renewed
-            solve.append(case)  # no image, its own image, or its image failed
-            solving.add(case.case_id)
+            if case.case_id in planned:
+                continue
+            keys = dict.fromkeys(image_key(case, t) for t in (None, *TRANSFORMS))  # ordered
+            orbit = {m.case_id: m for k in keys for m in by_key.get(k, ())}
+            planned.update(orbit)
+            members = [m for c, m in orbit.items() if c in pending]  # case first in todo order
+            members.sort(key=lambda m: m is not case)
+            solved = None
+            for c, m in orbit.items():
+                if c not in pending:
+                    state, rec = self._state(m, mine, quiet=True)
+                    if state == "ok" and not rec.get("reflected_from"):
+                        solved = solved or rec
+            if solved is not None:
+                now += [(m, solved) for m in members]
+                continue
+            first = members[0]
+            if self.retry_failed and len(members) > 1:  # rather one that has not failed yet
+                fresh = [m for m in members if self._state(m, mine, quiet=True)[0] != "failed"]
+                first = fresh[0] if fresh else first
+            solve.append(first)
+            rest = [m for m in members if m is not first]
+            if rest:
+                later[first.case_id] = rest
         return solve, now, later
 
     def status(self) -> SweepStatus:
@@ -922,36 +974,55 @@ class Sweep:
             )
             if self.reflect:
                 log.info(
-                    "x <-> z images: %d reflected now, %d after their image's solve",
+                    "images of solved cells (symmetries): %d written now, %d after their "
+                    "source's solve",
                     len(reflect_now),
-                    len(reflect_later),
+                    sum(len(v) for v in reflect_later.values()),
                 )
+
+            unimaged: list[GridCase] = []  # to solve after all: their image could not be made
+            orphans: list[GridCase] = []  # to run again: the solve of their source failed
 
             def reflected(case: GridCase, source: dict) -> None:
                 from ._symmetry import reflect_record
 
-                rec = reflect_record(source, case, self.clearance)
+                try:
+                    rec = reflect_record(source, case, self.clearance)
+                except Exception as e:  # noqa: BLE001 - the case is solved instead
+                    log.warning(
+                        "no image of %s for %s (%s: %s); solving it", source["case_id"],
+                        case.case_id, type(e).__name__, e,
+                    )  # fmt: skip
+                    unimaged.append(case)
+                    return
                 write_record(self.records_dir, rec)
                 summary.reflected += 1
-                balance.append(rec.get("balance_error"))
                 failed_ids.discard(rec["case_id"])
-                log.info("ok %s: x <-> z image of %s", rec["case_id"], source["case_id"])
+                log.info(
+                    "ok %s: %s image of %s", rec["case_id"], rec["reflection"], source["case_id"]
+                )
 
             for case, source in reflect_now:
                 reflected(case, source)
+            todo = todo + unimaged
+            unimaged.clear()
             bar = self._bar(len(todo))
 
             def on_record(rec: dict) -> None:
                 write_record(self.records_dir, rec)
-                image = reflect_later.pop(rec["case_id"], None)
-                if image is not None and rec["status"] == "ok":
-                    reflected(image, rec)
-                elif image is not None:
+                images = reflect_later.pop(rec["case_id"], [])
+                if rec["status"] == "ok":
+                    for image in images:
+                        reflected(image, rec)
+                elif images:
                     log.warning(
-                        "%s failed: its x <-> z image %s is left for the next run",
+                        "%s failed: its images %s are run in a later pass",
                         rec["case_id"],
-                        image.case_id,
+                        ", ".join(m.case_id for m in images),
                     )
+                    # another cell of the orbit is solved, and this one imaged with the rest
+                    failed_case = next(c for c in self.cases if c.case_id == rec["case_id"])
+                    orphans.extend([*images, failed_case])
                 if rec["status"] == "ok":
                     summary.done += 1
                     balance.append(rec.get("balance_error"))
@@ -975,6 +1046,33 @@ class Sweep:
             try:
                 if todo:
                     self._execute(pools, todo, on_record)
+                # a second pass, with no images deferred to it: the cases whose image could not
+                # be made, and those whose source failed (one of each orbit solved, the rest
+                # imaged)
+                if orphans or unimaged:
+                    mine = record_settings(self._settings())
+                    again, now2, later2 = self._reflection_plan(orphans, mine)
+                    for case, source in now2:
+                        reflected(case, source)
+                    reflect_later.update(later2)
+                    again += unimaged
+                    orphans.clear()
+                    unimaged.clear()
+                    if bar is not None:
+                        bar.total += len(again)
+                        bar.refresh()
+                    self._execute(pools, again, on_record)
+                left = [m.case_id for v in reflect_later.values() for m in v]
+                left = {*left, *(m.case_id for m in orphans + unimaged)}
+                summary.left = sorted(
+                    c for c in left if not (self.records_dir / f"{c}.json").exists()
+                )
+                if summary.left:
+                    log.warning(
+                        "%d cases left without a record for the next run: %s",
+                        len(summary.left),
+                        ", ".join(summary.left[:10]),
+                    )
             except BaseException as e:
                 log.warning(
                     "sweep interrupted (%s): %d done, %d failed so far",

@@ -1,4 +1,21 @@
-"""The x <-> z swap: pairs of cells it maps onto each other, and a record of one from the other."""
+"""Symmetries of the cell problem: pairs of cells they map onto each other, records of images.
+
+Two maps take every unit cell (SC, BCC, FCC, with its necks and clearances) onto another one
+and its Stokes solution onto the other's, exactly:
+
+``xz``
+    The swap of x and z: the skeletons are symmetric in the plane x = z, the flow runs along
+    y and the x and z faces carry the same condition. (x, y, z) -> (z, y, x); a force
+    (Fx, Fy, Fz) -> (Fz, Fy, Fx); the mirror planes x = L/2 and z = L/2 exchange.
+``y``
+    The mirror image in y = L/2 with the flow reversed: the skeletons are symmetric in that
+    plane, and Stokes flow is reversible, so the mirrored flow with its velocity negated (and
+    the pressure p -> ΔP − p) is the flow through the mirrored cell at the same ΔP, inlet and
+    outlet conditions included (pressure and zero tangential velocity). (x, y, z) ->
+    (x, L − y, z); (Fx, Fy, Fz) -> (−Fx, Fy, −Fz); the drag, flux and balance errors stay.
+``xz+y``
+    Both: (x, y, z) -> (z, L − y, x); (Fx, Fy, Fz) -> (−Fz, Fy, −Fx).
+"""
 
 from __future__ import annotations
 
@@ -7,41 +24,130 @@ import os
 import socket
 import time
 
-__all__ = ["reflect_record", "swap_key", "swap_pairs"]
+__all__ = [
+    "TRANSFORMS",
+    "image_key",
+    "image_mismatch",
+    "map_force",
+    "reflect_record",
+    "swap_pairs",
+]
+
+#: The maps of :func:`reflect_record`, in the order they are tried.
+TRANSFORMS = ("xz", "y", "xz+y")
 
 #: Columns that must agree between a cell and its x <-> z image (geometric invariants): a
 #: record is reflected only onto a cell whose designed geometry matches its own to this
 #: relative tolerance.
 _INVARIANTS = ("d_over_D", "porosity", "porosity_skeleton", "cgm_v", "cgm_s", "L")
 _INVARIANT_RTOL = 1e-12
-#: Largest difference [m] of a swapped coordinate (case ids round to 0.1 µm).
+#: Columns an image takes from its source unchanged: the solve's values that the maps leave
+#: alone, and its settings (the small sphere's transverse forces and the mirror planes are
+#: mapped; the geometric columns are computed for the image's own cell).
+_COPIED = (
+    "packing",
+    "d",
+    "porosity_mesh",
+    "fem_drag",
+    "fem_drag_surface",
+    "fem_fy",
+    "balance_error",
+    "balance_error_variational",
+    "flux",
+    "permeability",
+    "n_cells",
+    "n_dofs",
+    "iterations",
+    "residual",
+    "solver",
+    "mode",
+    "resolution",
+    "clearance",
+    "dp",
+    "mu",
+    "mesh_params",
+    "versions",
+    "status",
+)
+#: Largest difference [m] of a mapped coordinate from the image's (round-off).
 _PLACEMENT_TOL = 1e-12
 
 
-def swap_key(row, swapped: bool = False) -> tuple:
-    """Key of a row's placement on the 0.1 µm grid of the case ids (``swapped``: of its image).
+def _get(row):
+    return row.get if isinstance(row, dict) else lambda k: getattr(row, k)
+
+
+def image_key(row, transform: str | None = None, L: float | None = None) -> tuple:
+    """Key of the placement of a row's image under ``transform`` (None: of the row itself).
 
     Parameters
     ----------
     row : dict or object
-        With ``packing``, ``d``, ``x``, ``y``, ``z`` [m] (keys or attributes).
-    swapped : bool
-        The key of the x <-> z image of the placement instead.
+        With ``packing``, ``d``, ``x``, ``y``, ``z`` [m] (keys or attributes), and ``L`` [m]
+        for the maps with ``y`` unless given.
+    transform : {None, "xz", "y", "xz+y"}
+        The map (:data:`TRANSFORMS`).
+    L : float, optional
+        Cell side [m] (default: the row's ``L``, else the Table 5.1 cell's 0.01 m).
     """
-    get = row.get if isinstance(row, dict) else lambda k: getattr(row, k)
-    x, z = (get("z"), get("x")) if swapped else (get("x"), get("z"))
-    return (get("packing"), round(get("d"), 10), round(x, 10), round(get("y"), 10), round(z, 10))
+    get = _get(row)
+    x, y, z = get("x"), get("y"), get("z")
+    if transform not in (None, *TRANSFORMS):
+        raise ValueError(f"transform={transform!r} is not one of {(None, *TRANSFORMS)}")
+    if transform is not None:
+        x, y, z = _image(x, y, z, L if L is not None else _side(row), transform)
+    return (get("packing"), round(get("d"), 10), round(x, 10), round(y, 10), round(z, 10))
 
 
-def swap_pairs(rows, include_self: bool = False, reflected: bool = True) -> list[tuple[dict, dict]]:
-    """Pairs of rows whose cells the x <-> z swap maps onto each other.
+def _side(row) -> float:
+    """Cell side [m] of a row: its ``L``, else that of :class:`~dragnet.unitcells.CellParams`."""
+    try:
+        side = _get(row)("L")
+    except (KeyError, AttributeError):
+        side = None
+    if side is None:
+        from dragnet.unitcells import CellParams
+
+        side = CellParams.L
+    return float(side)
+
+
+def _image(x: float, y: float, z: float, side: float, transform: str) -> tuple:
+    """The small sphere's centre (x, y, z) [m] mapped by ``transform``."""
+    if transform in ("y", "xz+y"):
+        y = side - y
+    if transform in ("xz", "xz+y"):
+        x, z = z, x
+    return x, y, z
+
+
+def map_force(force, transform: str) -> tuple:
+    """A small sphere's force (Fx, Fy, Fz) on the image cell under ``transform``.
+
+    ``xz``: (Fz, Fy, Fx); ``y``: (−Fx, Fy, −Fz); ``xz+y``: (−Fz, Fy, −Fx). Components may be
+    None (kept None).
+    """
+    fx, fy, fz = force
+    if transform not in TRANSFORMS:
+        raise ValueError(f"transform={transform!r} is not one of {TRANSFORMS}")
+    if transform in ("y", "xz+y"):
+        fx, fz = (None if fx is None else -fx), (None if fz is None else -fz)
+    if transform in ("xz", "xz+y"):
+        fx, fz = fz, fx
+    return fx, fy, fz
+
+
+def swap_pairs(
+    rows, include_self: bool = False, reflected: bool = True, transform: str = "xz"
+) -> list[tuple[dict, dict]]:
+    """Pairs of rows whose cells the x <-> z swap (or another map) takes onto each other.
 
     Swapping x and z maps every unit cell (SC, BCC, FCC, with its necks and clearances) onto
     another one: the flow runs along y and the x and z faces carry the same condition. The
     small sphere at (x, y, z) goes to (z, y, x) and the force (Fx, Fy, Fz) to (Fz, Fy, Fx), so
     two rows of such cells must have equal ``fem_drag`` and swapped transverse forces, up to
-    their mesh errors (each cell is meshed on its own), unless one row is the other's mirror
-    image (``reflected_from``, :func:`reflect_record`), when they agree exactly.
+    their mesh errors (each cell is meshed on its own), unless a row is the image of a
+    solved record (``reflected_from``, :func:`reflect_record`).
 
     Parameters
     ----------
@@ -51,8 +157,11 @@ def swap_pairs(rows, include_self: bool = False, reflected: bool = True) -> list
         Also return ``(row, row)`` for a cell on the plane x = z, which the swap maps onto
         itself (there Fx = Fz).
     reflected : bool
-        Also return the pairs of which one row is the other's mirror image (``reflected_from``
-        names the other); ``False`` for a precision check, which only independent solves make.
+        Also return the pairs with a row that is an image of a solved record
+        (``reflected_from``, :func:`reflect_record`); ``False`` for a precision check, which
+        only two independent solves make.
+    transform : {"xz", "y", "xz+y"}
+        The map (module docstring); with ``y`` the forces map as :func:`map_force` says.
 
     Returns
     -------
@@ -60,44 +169,82 @@ def swap_pairs(rows, include_self: bool = False, reflected: bool = True) -> list
         Each pair once (the row with the smaller ``case_id`` first).
     """
     rows = list(rows)
-    by_key = {swap_key(r): r for r in rows}
+    if transform not in TRANSFORMS:
+        raise ValueError(f"transform={transform!r} is not one of {TRANSFORMS}")
+    by_key = {image_key(r): r for r in rows}
     pairs = []
     for r in rows:
-        other = by_key.get(swap_key(r, swapped=True))
+        other = by_key.get(image_key(r, transform))
         if other is None:
             continue
         if other is r:
             if include_self:
                 pairs.append((r, r))
         elif r["case_id"] < other["case_id"]:
-            mirrored = other["case_id"] == r.get("reflected_from") or r["case_id"] == other.get(
-                "reflected_from"
-            )
-            if mirrored and not reflected:
+            if not reflected and (r.get("reflected_from") or other.get("reflected_from")):
                 continue
             pairs.append((r, other))
     return pairs
 
 
-def reflect_record(source: dict, case, clearance: float | None = None) -> dict:
-    """The record of ``case`` as the x <-> z mirror image of the solved record ``source``.
+def _mapped(source: dict, transform: str) -> dict:
+    """The small sphere's transverse forces and the mirror planes of ``source``'s image."""
+    fx, _, fz = map_force((source.get("fem_fx"), None, source.get("fem_fz")), transform)
+    mirror = source.get("mirror")
+    if transform in ("xz", "xz+y"):
+        mirror = {"x": "z", "z": "x"}.get(mirror, mirror)
+    return {"fem_fx": fx, "fem_fz": fz, "mirror": mirror}
 
-    The swap maps the cell of ``source`` onto that of ``case`` (same packing and diameter,
-    small sphere at (z, y, x)): the Stokes solution of one is the other's with x and z
-    exchanged. So every FEM value of ``source`` stands for ``case`` (drags, balance errors,
-    flux, mesh statistics, solver, residual, settings), with ``fem_fx`` and ``fem_fz``
-    exchanged and the mirror planes x and z exchanged; the geometric columns (porosity,
-    CGM shares, offsets) are computed for ``case``'s own cell, and those that the swap leaves
-    unchanged are checked against ``source``'s. ``reflected_from`` names ``source``.
+
+def image_mismatch(source: dict, image: dict) -> list[str]:
+    """How an image record differs from what :func:`reflect_record` makes of ``source``.
+
+    Compares the values an image takes from its source (the solve's, its settings, and the
+    mapped transverse forces and mirror planes), not the geometric columns or the times; an
+    empty list when they agree. For a record whose ``reflected_from`` is ``source``.
+    """
+    from ._record import _clean
+
+    if image.get("reflection") not in TRANSFORMS:
+        return ["reflection"]
+    want = _clean(
+        {**{k: source.get(k) for k in _COPIED}, **_mapped(source, image.get("reflection"))}
+    )
+    return [k for k, v in want.items() if image.get(k) != v]
+
+
+def _takes(source: dict, case, side: float, transform: str) -> bool:
+    """Whether ``transform`` takes ``source``'s small sphere onto ``case``'s."""
+    want = _image(source["x"], source["y"], source["z"], side, transform)
+    have = (case.x, case.y, case.z)
+    return all(abs(float(a) - float(b)) <= _PLACEMENT_TOL for a, b in zip(have, want, strict=True))
+
+
+def reflect_record(
+    source: dict, case, clearance: float | None = None, transform: str | None = None
+) -> dict:
+    """The record of ``case`` as the image of the solved record ``source`` under a symmetry.
+
+    A map of :data:`TRANSFORMS` (module docstring) takes the cell of ``source`` onto that of
+    ``case`` (same packing and diameter) and its Stokes solution onto the other's. So every
+    FEM value of ``source`` stands for ``case`` (drags, balance errors, flux, mesh statistics,
+    solver, residual, settings), with the small sphere's force components and the mirror
+    planes mapped (``xz``: ``fem_fx`` <-> ``fem_fz``, planes x <-> z; ``y``: ``fem_fx`` and
+    ``fem_fz`` negated); the geometric columns (porosity, CGM shares, offsets) are computed for
+    ``case``'s own cell, and those that the maps leave unchanged are checked against
+    ``source``'s. ``reflected_from`` names ``source`` and ``reflection`` the map.
 
     Parameters
     ----------
     source : dict
-        An ``ok`` record that was solved (not itself a reflection).
+        An ``ok`` record that was solved (not itself an image).
     case : GridCase or dict
         The image case (``case_id``, ``packing``, ``d``, ``x``, ``y``, ``z`` [m]).
     clearance : float, optional
         Placement clearance [m] of the cell; default the record's.
+    transform : {"xz", "y", "xz+y"}, optional
+        The map; default the first of :data:`TRANSFORMS` that takes ``source``'s small
+        sphere onto ``case``'s.
 
     Returns
     -------
@@ -108,8 +255,9 @@ def reflect_record(source: dict, case, clearance: float | None = None) -> dict:
     Raises
     ------
     ValueError
-        ``source`` is not ok, is itself a reflection, or ``case`` is not its image (another
-        packing, diameter or position, a cell on x = z, or geometric invariants that differ).
+        ``source`` is not ok, is itself an image, or ``case`` is not its image (another
+        packing, diameter or position, the same placement, or geometric invariants that
+        differ).
     """
     from dragnet.unitcells import UnitCell
 
@@ -130,20 +278,26 @@ def reflect_record(source: dict, case, clearance: float | None = None) -> dict:
     d = source.get("d")
     if source.get("packing") != case.packing or not abs(float(d or 0) - case.d) <= _PLACEMENT_TOL:
         raise ValueError(
-            f"{case.case_id} ({case.packing}, d={case.d}) is not the x <-> z image of {sid} "
+            f"{case.case_id} ({case.packing}, d={case.d}) is not an image of {sid} "
             f"({source.get('packing')}, d={source.get('d')})"
         )
-    want = {"x": source["z"], "y": source["y"], "z": source["x"]}
-    off = {k: abs(float(getattr(case, k)) - float(v)) for k, v in want.items()}
-    if any(not o <= _PLACEMENT_TOL for o in off.values()):
+    side = float(source["L"])
+    if all(
+        abs(float(getattr(case, k)) - float(source[k])) <= _PLACEMENT_TOL for k in ("x", "y", "z")
+    ):
+        raise ValueError(f"{case.case_id} is the placement of {sid} itself, not an image")
+    if transform is None:
+        transform = next((t for t in TRANSFORMS if _takes(source, case, side, t)), None)
+    elif transform not in TRANSFORMS:
+        raise ValueError(f"transform={transform!r} is not one of {TRANSFORMS}")
+    if transform is None or not _takes(source, case, side, transform):
         raise ValueError(
-            f"{case.case_id} at ({case.x}, {case.y}, {case.z}) is not the x <-> z image of {sid} "
-            f"(that image is at ({want['x']}, {want['y']}, {want['z']}))"
+            f"{case.case_id} at ({case.x}, {case.y}, {case.z}) is not the image of {sid} at "
+            f"({source['x']}, {source['y']}, {source['z']}) under "
+            + (f"{transform!r}" if transform else f"any of {TRANSFORMS}")
         )
-    if abs(case.x - case.z) <= _PLACEMENT_TOL:
-        raise ValueError(f"{case.case_id} lies on x = z: the swap maps it onto itself")
-    clr = float(source["clearance"] if clearance is None else clearance)
-    if clr != source.get("clearance"):
+    clr = source.get("clearance") if clearance is None else clearance
+    if not isinstance(clr, int | float) or clr != source.get("clearance"):
         raise ValueError(f"clearance={clr} differs from the record's {source.get('clearance')}")
     cell = UnitCell(case.params(clearance=clr))
     geo = dict(cell.features(), L=cell.L)
@@ -156,18 +310,21 @@ def reflect_record(source: dict, case, clearance: float | None = None) -> dict:
         )
     ]
     if bad:
-        raise ValueError(f"{case.case_id} is not the x <-> z image of {sid}: " + "; ".join(bad))
-    rec = {k: v for k, v in source.items() if k != "checksum"}
+        raise ValueError(f"{case.case_id} is not an image of {sid}: " + "; ".join(bad))
+    from ._schema import COLUMNS
+
+    rec = dict.fromkeys(COLUMNS)
+    rec.update({k: source.get(k) for k in _COPIED})
     rec.update(geo)
+    rec.update(_mapped(source, transform))
     rec.update(
         case_id=case.case_id,
         x=case.x,
         y=case.y,
         z=case.z,
-        fem_fx=source.get("fem_fz"),
-        fem_fz=source.get("fem_fx"),
-        mirror={"x": "z", "z": "x"}.get(source.get("mirror"), source.get("mirror")),
+        faxen=None,  # derived at consolidation, for this cell
         reflected_from=sid,
+        reflection=transform,
         error="",
         traceback="",
         started=started,
