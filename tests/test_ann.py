@@ -513,6 +513,50 @@ def _write_csv(path, n, seed):
     return path
 
 
+def test_group_split_keeps_each_group_in_one_set_at_the_ratios():
+    from dragnet.ann import group_split
+
+    groups = [i // 4 for i in range(2000)] + list(range(1000, 1100))  # 500 fours, 100 ones
+    tr, va, te = group_split(groups, (0.7, 0.15, 0.15), np.random.default_rng(3))
+    assert sorted(np.concatenate([tr, va, te]).tolist()) == list(range(2100))
+    where = {}
+    for name, idx in (("tr", tr), ("va", va), ("te", te)):
+        for i in idx:
+            assert where.setdefault(groups[i], name) == name  # never in two sets
+    assert 315 <= va.size <= 318 and 315 <= te.size <= 318  # round(0.15 n) + under a group
+    again = group_split(groups, (0.7, 0.15, 0.15), np.random.default_rng(3))
+    assert all(np.array_equal(a, b) for a, b in zip((tr, va, te), again, strict=True))
+    with pytest.raises(ValueError, match="too few"):
+        group_split([0, 0, 0, 1], (0.7, 0.15, 0.15), np.random.default_rng(0))  # no train
+
+
+@pytest.mark.skipif(not TABLE51.is_file(), reason="no data/table51.csv")
+def test_an_orbit_split_tests_no_image_of_a_training_cell():
+    from dragnet.ann._training import orbits, train_from_csv
+
+    kw = dict(max_epochs=1, seed=5)
+    res = train_from_csv(TABLE51, split="orbit", **kw)
+    labels = orbits(res.data)
+    # the committed grid holds whole orbits: the symmetries pair most of its cells
+    assert len(set(labels)) < 0.5 * len(labels)
+    est = res.estimator
+
+    def spread(e):
+        sets = {}
+        for name, idx in (("tr", e.train_idx_), ("va", e.val_idx_), ("te", e.test_idx_)):
+            for i in idx:
+                sets.setdefault(labels[i], set()).add(name)
+        return sum(len(v) > 1 for v in sets.values())
+
+    assert spread(est) == 0 and res.model.metadata["training"]["split"] == "orbit"
+    n = len(labels)
+    assert abs(est.test_idx_.size - 0.15 * n) < 10 and abs(est.val_idx_.size - 0.15 * n) < 10
+    rnd = train_from_csv(TABLE51, **kw)  # the study's random split spreads many orbits
+    assert spread(rnd.estimator) > 100 and rnd.model.metadata["training"]["split"] == "random"
+    with pytest.raises(ValueError, match="split='sideways' is not one of"):
+        train_from_csv(TABLE51, split="sideways", **kw)
+
+
 def test_cli_train_and_evaluate(tmp_path):
     data = _write_csv(tmp_path / "d.csv", 120, 1)
     extra = _write_csv(tmp_path / "extra.csv", 30, 2)

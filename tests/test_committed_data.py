@@ -252,7 +252,14 @@ def test_surface_integral_balance_meets_the_half_percent_target():
 _ERR_MEDIAN, _ERR_WORST = 0.0032, 0.0104
 
 
-@pytest.mark.parametrize("transform", ["xz", "y"])
+#: Floor [ΔP L²] on the transverse mismatch per map: it holds two solves' errors (twice one's
+#: on a cell that is its own image, where the exact value is 0); the largest needed on the
+#: committed grid: xz 9.8e-7, y 3.3e-6 (SC cells on y = L/2 by the contacts, drags 1e-5 to
+#: 5e-5 ΔP L², Fx 4-11 % of |F|), xz+y 1.4e-6
+_TRANSVERSE_FLOOR = {"xz": 2e-6, "y": 5e-6, "xz+y": 3e-6}
+
+
+@pytest.mark.parametrize("transform", ["xz", "y", "xz+y"])
 def test_cells_related_by_a_symmetry_feel_the_same_forces(transform):
     # Swapping x and z maps a cell of each packing onto another cell (the skeleton and its
     # necks are symmetric, the flow runs along y, x and z faces carry the same condition), and
@@ -278,11 +285,9 @@ def test_cells_related_by_a_symmetry_feel_the_same_forces(transform):
     two = [(a, b) for a, b in pairs if a is not b]
     assert len(two) >= 100, f"only {len(two)} {transform} pairs in {folder}"
     # near-stagnant placements (the Moffatt-eddy corners by the necks, |drag| ~ 1e-6 ΔP L²)
-    # carry an absolute error of that order: a floor of 1e-6 ΔP L² on the drags; on the
-    # transverse mismatch, which holds two solves' errors (twice one's on a cell that is its
-    # own image, where the exact value is 0), 5e-6 ΔP L² (the largest, 4.3e-6 ΔP L², on three
-    # SC cells on y = L/2 by the contacts, drags 1e-5 to 5e-5 ΔP L², Fx 4-11 % of |F|)
-    floor, floor_t = 1e-6, 5e-6
+    # carry an absolute error of that order: a floor of 1e-6 ΔP L² on the drags, and
+    # _TRANSVERSE_FLOOR on the transverse mismatch
+    floor, floor_t = 1e-6, _TRANSVERSE_FLOOR[transform]
     for a, b in pairs:
         da, db = a["fem_drag"], b["fem_drag"]
         assert abs(da - db) <= 2 * _ERR_WORST * max(abs(da), abs(db)) + floor, (

@@ -696,6 +696,23 @@ def test_a_reflect_sweep_solves_one_cell_of_each_orbit(tmp_path):
     write_record(out / "records", _solved_like(c, mp, wall_time_s=30.0, **dict(fem, fem_drag=0.3)))
     st = Sweep(out, c_orbit, reflect=True, **kw).status()
     assert st.counts["stale_image"] == 3 and (st.to_run, st.to_reflect) == (0, 3)
+    rows = read_dataset_csv(consolidate(out, out / "d.csv").csv)
+    assert [r["case_id"] for r in rows if r["case_id"] in {m.case_id for m in c_orbit}] == [
+        c.case_id
+    ]
+    # the plan: cases in any order (the first of an orbit in the sweep's order is solved), a
+    # skipped failed case imaged, and with --retry-failed a case that has not failed preferred
+    out2 = tmp_path / "p"
+    shuffled = [orbit[2], orbit[0], orbit[3]]  # orbit[1] has a failed record
+    write_record(out2 / "records", dict(_solved_like(orbit[1], mp, **fem), status="failed"))
+    sweep = Sweep(out2, orbit, reflect=True, **kw)
+    mine = record_settings(sweep._settings())
+    solve, now, later = sweep._reflection_plan(shuffled, mine)
+    assert solve == [orbit[2]] and later == {orbit[2].case_id: [orbit[0], orbit[3], orbit[1]]}
+    write_record(out2 / "records", dict(_solved_like(orbit[2], mp, **fem), status="failed"))
+    retry = Sweep(out2, orbit, reflect=True, retry_failed=True, **kw)
+    solve, now, later = retry._reflection_plan([orbit[2], orbit[1], *orbit[::3]], mine)
+    assert solve == [orbit[0]] and later == {orbit[0].case_id: [orbit[2], orbit[1], orbit[3]]}
     with pytest.raises(ValueError, match="reflect=True needs mode='cell'"):
         Sweep(out, c_orbit, reflect=True, resolution=mp, mode="periodic")
     # the CLI
@@ -1060,8 +1077,9 @@ def test_a_reflected_record_matches_an_independent_solve_of_its_cell(tmp_path):
         for k in ("fem_fx", "fem_fy", "fem_fz"):  # the transverse forces mapped
             assert abs(rb[k] - own[k]) <= 0.03 * size, (b.case_id, k)
         assert rb["porosity_mesh"] == pytest.approx(own["porosity_mesh"], abs=2e-4)
-        for k in ("porosity", "cgm_v", "cgm_s", "dx", "dy", "dz"):
-            assert rb[k] == pytest.approx(own[k], rel=1e-12, abs=1e-15), k
+    size = math.hypot(ra["fem_fx"], ra["fem_fy"], ra["fem_fz"])
+    assert abs(ra["fem_fz"]) <= 1e-12 * size  # centred on z = L/2: so is its y image
+    assert abs(recs[orbit[1].case_id]["fem_fx"]) <= 1e-12 * size  # and the xz one on x = L/2
     rows = {r["case_id"]: r for r in read_dataset_csv(consolidate(out, out / "d.csv").csv)}
     assert [(rows[o.case_id]["reflected_from"], rows[o.case_id]["reflection"]) for o in orbit] == [
         ("", ""),

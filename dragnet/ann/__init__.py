@@ -24,7 +24,7 @@ from dragnet._lazy import attach
 
 if TYPE_CHECKING:  # pragma: no cover - for linters and type checkers
     from ._data import FEATURES, STUDY_FEATURES, TARGET, TrainingData, read_training_csv
-    from ._estimator import DragNetRegressor, TrainingHistory, random_split
+    from ._estimator import DragNetRegressor, TrainingHistory, group_split, random_split
     from ._evaluate import (
         BAND_EDGES,
         BandStats,
@@ -82,6 +82,7 @@ __all__ = [
     "default_model_path",
     "evaluate_model",
     "forward",
+    "group_split",
     "inverse_transform_target",
     "levenberg_marquardt",
     "lm_step",
@@ -119,7 +120,9 @@ _WHERE = {
     **dict.fromkeys(
         ("FEATURES", "STUDY_FEATURES", "TARGET", "TrainingData", "read_training_csv"), "_data"
     ),
-    **dict.fromkeys(("DragNetRegressor", "TrainingHistory", "random_split"), "_estimator"),
+    **dict.fromkeys(
+        ("DragNetRegressor", "TrainingHistory", "group_split", "random_split"), "_estimator"
+    ),
     **dict.fromkeys(
         (
             "BAND_EDGES",

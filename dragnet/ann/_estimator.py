@@ -23,7 +23,7 @@ from ._mapping import (
 from ._model import DragModel
 from ._network import ACTIVATIONS, nguyen_widrow, output_range_problem, pack, unpack
 
-__all__ = ["DragNetRegressor", "TrainingHistory", "random_split"]
+__all__ = ["DragNetRegressor", "TrainingHistory", "group_split", "random_split"]
 
 log = logging.getLogger(__name__)
 
@@ -71,6 +71,47 @@ def random_split(
         np.sort(perm[n_train : n_train + n_val]),
         np.sort(perm[n_train + n_val :]),
     )
+
+
+def group_split(
+    groups: Sequence, ratios: Sequence[float], rng: np.random.Generator
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Random train/validation/test indices that keep every group in one set (sorted arrays).
+
+    The groups, in a seeded random order, fill the validation set until it holds at least
+    ``round(r_val n)`` rows, then the test set to ``round(r_test n)``; the rest train (as
+    scikit-learn's ``GroupShuffleSplit``, sized in rows). For rows that are the same cell up
+    to a symmetry (``dragnet.dataset.image_key``), so that none is tested on a copy of a
+    training row.
+
+    Parameters
+    ----------
+    groups : sequence of hashable
+        Group label per row.
+    ratios : sequence of 3 float
+        Train, validation, test fractions.
+    rng : numpy.random.Generator
+    """
+    r = np.asarray(ratios, dtype=np.float64)
+    if r.shape != (3,) or np.any(r < 0) or r.sum() <= 0 or r[0] <= 0:
+        raise ValueError(f"split ratios must be 3 values >= 0 with train > 0, got {ratios}")
+    r = r / r.sum()
+    ids: dict = {}
+    label = np.array([ids.setdefault(g, len(ids)) for g in groups], dtype=np.int64)
+    n = label.size
+    want = (int(round(r[1] * n)), int(round(r[2] * n)))
+    size = np.bincount(label, minlength=len(ids))
+    where = np.zeros(len(ids), dtype=np.int64)  # 0 train, 1 validation, 2 test
+    filled = [0, 0, 0]
+    for g in rng.permutation(len(ids)):
+        s = 1 if filled[1] < want[0] else 2 if filled[2] < want[1] else 0
+        where[g] = s
+        filled[s] += int(size[g])
+    if filled[0] < 1:
+        raise ValueError(
+            f"{n} rows in {len(ids)} groups are too few for split ratios {tuple(ratios)}"
+        )
+    return tuple(np.flatnonzero(where[label] == s) for s in (0, 1, 2))
 
 
 class DragNetRegressor(RegressorMixin, BaseEstimator):
@@ -228,7 +269,7 @@ class DragNetRegressor(RegressorMixin, BaseEstimator):
         )
 
     # ------------------------------------------------------------------ fit
-    def fit(self, X, y, split=None):
+    def fit(self, X, y, split=None, groups=None):
         """Train on ``X`` ``(N, n_features)`` and ``y`` ``(N,)``; returns ``self``.
 
         Parameters
@@ -238,6 +279,9 @@ class DragNetRegressor(RegressorMixin, BaseEstimator):
         split : tuple of 3 index arrays, optional
             Explicit train, validation and test rows instead of the seeded random split
             (validation or test may be empty).
+        groups : sequence of hashable, optional
+            Group label per row: the seeded split keeps each group in one set
+            (:func:`group_split`). Not with ``split``.
         """
         import torch
 
@@ -274,7 +318,14 @@ class DragNetRegressor(RegressorMixin, BaseEstimator):
 
         ss = np.random.SeedSequence(self.random_state)
         split_rng, init_rng = (np.random.default_rng(s) for s in ss.spawn(2))
-        if split is None:
+        if split is not None and groups is not None:
+            raise ValueError("give split or groups, not both")
+        if groups is not None:
+            groups = list(groups)
+            if len(groups) != n:
+                raise ValueError(f"{len(groups)} group labels for {n} rows")
+            tr, va, te = group_split(groups, self.split_ratios, split_rng)
+        elif split is None:
             tr, va, te = random_split(n, self.split_ratios, split_rng)
         else:
             tr, va, te = (np.sort(np.asarray(s, dtype=np.int64).reshape(-1)) for s in split)

@@ -14,12 +14,34 @@ from ._data import FEATURES, TrainingData, case_ids_sha256, read_training_csv
 from ._evaluate import Evaluation, evaluate_model
 from ._model import FORMAT_VERSION, DragModel
 
-__all__ = ["TrainedModel", "train_from_csv", "MIN_ROWS"]
+__all__ = ["TrainedModel", "train_from_csv", "orbits", "MIN_ROWS", "SPLITS"]
 
 log = logging.getLogger(__name__)
 
 #: Fewest usable rows for a 70/15/15 split with at least 2 validation and 2 test rows.
 MIN_ROWS = 10
+#: Kinds of train/validation/test split of :func:`train_from_csv`.
+SPLITS = ("random", "orbit")
+
+
+def orbits(data: TrainingData) -> list[tuple]:
+    """Orbit label per row: the rows of cells that a symmetry takes onto each other share one.
+
+    The smallest :func:`dragnet.dataset.image_key` over the row's images under the maps of
+    the cell problem (the same for every cell of an orbit). Needs the columns d, x, y, z.
+    """
+    from dragnet.dataset._symmetry import TRANSFORMS, image_key
+
+    missing = [c for c in ("d", "x", "y", "z") if c not in data.columns]
+    if missing:
+        raise ValueError(f"{data.path}: split='orbit' needs the columns {', '.join(missing)}")
+    cols = {c: data.columns[c] for c in ("d", "x", "y", "z")}
+    side = data.length_scale
+    out = []
+    for i, pk in enumerate(data.packing):
+        row = {"packing": pk, **{c: float(v[i]) for c, v in cols.items()}, "L": side}
+        out.append(min(image_key(row, t) for t in (None, *TRANSFORMS)))
+    return out
 
 
 @dataclass(frozen=True, eq=False)
@@ -56,6 +78,7 @@ def train_from_csv(
     max_epochs: int = 1000,
     target_transform: str = "log",
     callback: Callable | None = None,
+    split: str = "random",
     **params,
 ) -> TrainedModel:
     """Train the network on the ``ok`` rows of a dataset CSV.
@@ -74,6 +97,14 @@ def train_from_csv(
         ``"none"`` is the study's setting.
     callback : callable, optional
         Per-epoch :class:`~dragnet.ann._lm.EpochRecord` callback.
+    split : {"random", "orbit"}
+        ``"random"``: rows split at random (MATLAB dividerand, the study's). ``"orbit"``: the
+        cells that the symmetries of the cell problem take onto each other (the x <-> z swap
+        and the flow-reversed mirror image in y = L/2: :func:`dragnet.dataset.image_key`)
+        stay in one set (:func:`~dragnet.ann.group_split`), so that no test or validation row
+        is the image of a training row (an image has the same drag, and with the offset
+        magnitudes as inputs the y image has the same inputs too). Needs the columns
+        ``d``, ``x``, ``y``, ``z``.
     **params
         Further :class:`~dragnet.ann.DragNetRegressor` parameters.
 
@@ -115,7 +146,9 @@ def train_from_csv(
         callback=callback,
         **params,
     )
-    est.fit(data.X, data.y)
+    if split not in SPLITS:
+        raise ValueError(f"split={split!r} is not one of {SPLITS}")
+    est.fit(data.X, data.y, groups=orbits(data) if split == "orbit" else None)
     seconds = time.perf_counter() - t0
     model = est.to_model(case_ids=data.case_ids)
     evaluation = evaluate_model(model, data)
@@ -152,6 +185,7 @@ def train_from_csv(
             "best_val_mse": float(est.history_.val[est.best_epoch_]),
             "train_time_s": seconds,
             "mse_units": "transformed target" if target_transform != "none" else "drag share",
+            "split": split,
         },
         "metrics": evaluation.as_dict(),
     }

@@ -27,7 +27,8 @@ def register(subparsers) -> argparse.ArgumentParser:
         description=(
             "Train the study's network (tanh-tanh-logistic, Nguyen-Widrow initialisation, "
             "Levenberg-Marquardt as MATLAB trainlm with validation early stopping) on the "
-            "status=ok rows of a dataset CSV, with a seeded random 70/15/15 split, and write "
+            "status=ok rows of a dataset CSV, with a seeded 70/15/15 split (random, or by orbit "
+            "of symmetric cells with --split orbit), and write "
             "a versioned .npz model file (weights, maps, input ranges, data hash, rows and "
             "split, metrics). One progress line per epoch on stderr."
         ),
@@ -50,6 +51,14 @@ def register(subparsers) -> argparse.ArgumentParser:
         help="comma-separated input columns, or abs_dx/abs_dy/abs_dz for offset magnitudes "
         "(default: cgm_v,cgm_s,d_over_D,porosity,abs_dx,abs_dy,abs_dz; the study's: "
         "cgm_v,cgm_s,d_over_D,porosity,dx,dy,dz)",
+    )
+    p.add_argument(
+        "--split",
+        choices=("random", "orbit"),
+        default="random",
+        help="random: rows at random (the study's); orbit: the cells that a symmetry of the "
+        "cell problem maps onto each other (x <-> z swap, flow-reversed mirror in y = L/2) "
+        "stay in one of train/validation/test, so none is tested on a copy of a training row",
     )
     p.add_argument("--quiet", action="store_true", help="no per-epoch progress on stderr")
     p.add_argument("--json", action="store_true", help="print a JSON summary on stdout only")
@@ -115,6 +124,7 @@ def run(args: argparse.Namespace) -> int:
             max_epochs=args.max_epochs,
             target_transform=args.target_transform,
             callback=None if args.quiet else _progress,
+            split=args.split,
         )
         res.model.save(args.out)
     if args.json:

@@ -156,8 +156,9 @@ class SweepSummary:
     failed_cases : list of str
         case_id of every case of the sweep whose record is ``failed``.
     left : list of str
-        case_id of the cases this run left without a record (``reflect``: images whose
-        source failed twice in the run); the next run solves them.
+        case_id of the cases this run left without an ``ok`` or ``failed`` record
+        (``reflect``: the cases of an orbit whose source failed twice in the run, or whose
+        image could not be made in its second pass); the next run solves them.
     settings : dict
         resolution, clearance, mode, stokes (other StokesParams fields), executor, workers,
         symmetry (mirror planes used where a cell has them), reflect (images of solved
@@ -482,9 +483,9 @@ class Sweep:
         others' records as its images (:func:`~dragnet.dataset.reflect_record`,
         ``reflected_from``, ``reflection``) once it is ok. An orbit with a solved ok record
         is imaged at the start; else its first case to run in the sweep's order is solved
-        (if that fails, the next run solves another of the orbit). Up to four cases per
-        solve. A way of solving, like ``symmetry``: a re-run counts solved and imaged records
-        alike. ``cell`` mode only.
+        (if that fails, the same run solves another case of the orbit, and images the failed
+        one). Up to four cases per solve. A way of solving, like ``symmetry``: a re-run
+        counts solved and imaged records alike. ``cell`` mode only.
     """
 
     def __init__(
@@ -726,7 +727,8 @@ class Sweep:
         :data:`~dragnet.dataset._symmetry.TRANSFORMS` take onto each other. An orbit with a
         solved ``ok`` record (at these settings: :meth:`_state`) gets images of it; else one
         of its cases to run is solved (the first in the sweep's order, one without a failed
-        record if there is one) and the others are imaged once it is ok.
+        record if there is one) and the others are imaged once it is ok. Cases with a failed
+        record that a run skips are imaged too (an image needs no solve).
 
         Returns ``(to solve, [(case, solved ok record)] to image now, {case_id to solve ->
         the cases to image once it is ok})``.
@@ -738,7 +740,7 @@ class Sweep:
         by_key: dict[tuple, list[GridCase]] = {}
         for c in self.cases:
             by_key.setdefault(image_key(c), []).append(c)
-        pending = {c.case_id for c in todo}
+        order = {c.case_id: i for i, c in enumerate(todo)}
         planned: set[str] = set()
         solve, now, later = [], [], {}
         for case in todo:
@@ -747,23 +749,26 @@ class Sweep:
             keys = dict.fromkeys(image_key(case, t) for t in (None, *TRANSFORMS))  # ordered
             orbit = {m.case_id: m for k in keys for m in by_key.get(k, ())}
             planned.update(orbit)
-            members = [m for c, m in orbit.items() if c in pending]  # case first in todo order
-            members.sort(key=lambda m: m is not case)
-            solved = None
+            members = sorted(
+                (m for c, m in orbit.items() if c in order), key=lambda m: order[m.case_id]
+            )
+            solved, failed = None, []
             for c, m in orbit.items():
-                if c not in pending:
+                if c not in order:
                     state, rec = self._state(m, mine, quiet=True)
                     if state == "ok" and not rec.get("reflected_from"):
                         solved = solved or rec
+                    elif state == "failed":  # skipped as a solve, but an image is free
+                        failed.append(m)
             if solved is not None:
-                now += [(m, solved) for m in members]
+                now += [(m, solved) for m in members + failed]
                 continue
             first = members[0]
             if self.retry_failed and len(members) > 1:  # rather one that has not failed yet
                 fresh = [m for m in members if self._state(m, mine, quiet=True)[0] != "failed"]
                 first = fresh[0] if fresh else first
             solve.append(first)
-            rest = [m for m in members if m is not first]
+            rest = [m for m in members if m is not first] + failed
             if rest:
                 later[first.case_id] = rest
         return solve, now, later
@@ -1062,10 +1067,13 @@ class Sweep:
                         bar.total += len(again)
                         bar.refresh()
                     self._execute(pools, again, on_record)
-                left = [m.case_id for v in reflect_later.values() for m in v]
-                left = {*left, *(m.case_id for m in orphans + unimaged)}
+                mine = record_settings(self._settings())
+                left = {m.case_id: m for v in reflect_later.values() for m in v}
+                left.update({m.case_id: m for m in orphans + unimaged})
                 summary.left = sorted(
-                    c for c in left if not (self.records_dir / f"{c}.json").exists()
+                    c
+                    for c, m in left.items()
+                    if self._state(m, mine, quiet=True)[0] not in ("ok", "failed")
                 )
                 if summary.left:
                     log.warning(

@@ -130,8 +130,8 @@ def map_force(force, transform: str) -> tuple:
     fx, fy, fz = force
     if transform not in TRANSFORMS:
         raise ValueError(f"transform={transform!r} is not one of {TRANSFORMS}")
-    if transform in ("y", "xz+y"):
-        fx, fz = (None if fx is None else -fx), (None if fz is None else -fz)
+    if transform in ("y", "xz+y"):  # + 0.0: no negative zeros
+        fx, fz = (None if fx is None else -fx + 0.0), (None if fz is None else -fz + 0.0)
     if transform in ("xz", "xz+y"):
         fx, fz = fz, fx
     return fx, fy, fz
@@ -207,6 +207,8 @@ def image_mismatch(source: dict, image: dict) -> list[str]:
 
     if image.get("reflection") not in TRANSFORMS:
         return ["reflection"]
+    if image_key(source, image["reflection"]) != image_key(image):
+        return ["placement"]
     want = _clean(
         {**{k: source.get(k) for k in _COPIED}, **_mapped(source, image.get("reflection"))}
     )
