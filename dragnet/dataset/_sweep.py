@@ -667,7 +667,8 @@ class Sweep:
             why = self._image_problem(rec, mine)
         if why is not None:
             if not quiet:
-                log.warning("record %s: %s; recomputing", case.case_id, why[1])
+                again = "made again" if why[0] == "stale_image" else "recomputing"
+                log.warning("record %s: %s; %s", case.case_id, why[1], again)
             return why[0], rec
         return ("ok" if rec.get("status") == "ok" else "failed"), rec
 
