@@ -31,8 +31,9 @@ run() {
 run --grid BCC --shuffle --seed 0 --out data/sweeps/table51-v3 --symmetry
 run --random 100 --packing BCC --seed 2 --out data/sweeps/random_holdout-v3
 run --random 50 --packing BCC --seed 12 --out data/sweeps/random_select-v3
-# SC grid with --reflect (since its 121st case, 2026-12-21): one cell of each x <-> z pair is
-# solved, its image written as the mirror image (reflected_from): ~40 % fewer solves
+# SC grid with --reflect (2026-12-21, after 160 solved cases): one cell of each orbit under
+# the x <-> z swap and the flow-reversed mirror image in y = L/2 is solved, the others are
+# written as its images (reflected_from, reflection; data/README.md): 772 solves for 2042
 run --grid SC --shuffle --seed 0 --out data/sweeps/table51-v3 --symmetry --reflect
 run --random 100 --packing SC --seed 1 --out data/sweeps/random_holdout-v3
 run --random 50 --packing SC --seed 11 --out data/sweeps/random_select-v3
