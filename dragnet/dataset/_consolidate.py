@@ -121,19 +121,14 @@ def _standing_images(rows: list[dict], good: dict, stale: dict) -> tuple[list[di
     ``Sweep``'s ``stale_image`` rule: an image (``reflected_from``) stands when its source
     has a record that stands, is a solved ok record and holds the values the image took.
     """
-    from ._symmetry import image_mismatch
+    from ._symmetry import image_problem
 
     keep = []
     for r in rows:
-        src_id = r.get("reflected_from") if r.get("status") == "ok" else None
-        src = good.get(src_id) if src_id else None
         why = None
-        if src_id and (src is None or src_id in stale):
-            why = f"its source {src_id} has no record that stands"
-        elif src_id and (src.get("status") != "ok" or src.get("reflected_from")):
-            why = f"its source {src_id} is not a solved ok record"
-        elif src_id and image_mismatch(src, r):
-            why = f"its source {src_id} holds other values"
+        if r.get("status") == "ok" and r.get("reflected_from"):
+            src_id = r["reflected_from"]
+            why = image_problem(None if src_id in stale else good.get(src_id), r)
         if why is None:
             keep.append(r)
         else:

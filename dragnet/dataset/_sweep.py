@@ -674,21 +674,17 @@ class Sweep:
 
     def _image_problem(self, rec: dict, mine: dict) -> tuple[str, str] | None:
         """Why an image record does not stand: ``("stale_image", reason)``, else None."""
-        from ._symmetry import image_mismatch
+        from ._symmetry import image_problem
 
         src_id = rec["reflected_from"]
         try:
             src = read_record(self.records_dir / f"{src_id}.json")
-        except RecordError as e:
-            return "stale_image", f"its source {src_id} has no valid record ({e})"
-        if src.get("status") != "ok" or src.get("reflected_from"):
-            return "stale_image", f"its source {src_id} is not a solved ok record"
-        if _recompute_reason(src, mine, self._dp_mu, self.resolution) is not None:
+        except RecordError:
+            src = None
+        if src is not None and _recompute_reason(src, mine, self._dp_mu, self.resolution):
             return "stale_image", f"its source {src_id} is at other settings"
-        diff = image_mismatch(src, rec)
-        if diff:
-            return "stale_image", f"its source {src_id} holds other values ({', '.join(diff)})"
-        return None
+        why = image_problem(src, rec)
+        return None if why is None else ("stale_image", why)
 
     def _classify(self, summary: SweepSummary) -> tuple[list[GridCase], list[float], set[str]]:
         todo, balance, failed_before = [], [], set()

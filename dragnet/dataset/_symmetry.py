@@ -28,6 +28,7 @@ __all__ = [
     "TRANSFORMS",
     "image_key",
     "image_mismatch",
+    "image_problem",
     "map_force",
     "reflect_record",
     "swap_pairs",
@@ -213,6 +214,23 @@ def image_mismatch(source: dict, image: dict) -> list[str]:
         {**{k: source.get(k) for k in _COPIED}, **_mapped(source, image.get("reflection"))}
     )
     return [k for k, v in want.items() if image.get(k) != v]
+
+
+def image_problem(source: dict | None, image: dict) -> str | None:
+    """Why an image record does not stand on ``source``, else None.
+
+    ``source`` None: its source has no record that stands. The one rule of sweeps
+    (``stale_image``) and consolidation.
+    """
+    src_id = image["reflected_from"]
+    if source is None:
+        return f"its source {src_id} has no record that stands"
+    if source.get("status") != "ok" or source.get("reflected_from"):
+        return f"its source {src_id} is not a solved ok record"
+    diff = image_mismatch(source, image)
+    if diff:
+        return f"its source {src_id} holds other values ({', '.join(diff)})"
+    return None
 
 
 def _takes(source: dict, case, side: float, transform: str) -> bool:
