@@ -433,6 +433,55 @@ def test_relabel_names_records_after_their_own_mesh_settings(tmp_path):
         relabel_resolutions(new)
 
 
+def test_relabel_gives_a_folder_the_one_name_that_fits_all_its_packings(tmp_path, monkeypatch):
+    # "production" moves to settings finer on SC only and its former settings become
+    # "production-v2": the old folder's SC records fit "production-v2" alone, its FCC records
+    # (meshed alike by both) both names, so the whole folder becomes "production-v2"; a folder
+    # of the new settings under their interim name with FCC records copied in from the old
+    # one becomes "production"; a resumed sweep accepts each under its new name
+    import dataclasses
+
+    from dragnet.dataset import relabel_resolutions
+    from dragnet.unitcells import RESOLUTIONS, MeshParams
+
+    before = MeshParams(scale=1.7, packing_h_large=(("FCC", 0.5),))
+    after = dataclasses.replace(before, packing_h_large=(("FCC", 0.5), ("SC", 0.5)))
+    sc, fcc = _case("SC", 1e-3, 0.005, 0.005, 0.005), _case("FCC", 1e-3, 0.005, 0.005, 0.005)
+    old, new = tmp_path / "old", tmp_path / "new"
+    for out, name, mp, cases in (
+        (old, "production", before, (sc, fcc)),
+        (new, "production-next", after, (sc,)),
+    ):
+        for case in cases:
+            rec = _fake_ok_record(case.case_id, name, dataclasses.asdict(mp))
+            write_record(
+                out / "records", dict(rec, packing=case.packing, clearance=CLEARANCE, mode="cell")
+            )
+        man = {"resolution": name, "clearance": CLEARANCE, "mode": "cell", "stokes": {}}
+        (out / "sweep.json").write_text(json.dumps(dict(man, mesh_params=dataclasses.asdict(mp))))
+    # the FCC record copied as it is (name "production", the former settings)
+    (new / "records" / f"{fcc.case_id}.json").write_bytes(
+        (old / "records" / f"{fcc.case_id}.json").read_bytes()
+    )
+    monkeypatch.delitem(RESOLUTIONS, "production-next")
+    monkeypatch.setitem(RESOLUTIONS, "production", after)
+    monkeypatch.setitem(RESOLUTIONS, "production-v2", before)
+    assert relabel_resolutions(old) == {"relabelled": 2, "unchanged": 0, "invalid": 0}
+    # (the copied FCC record carries "production" already)
+    assert relabel_resolutions(new) == {"relabelled": 1, "unchanged": 1, "invalid": 0}
+    for out, name in ((old, "production-v2"), (new, "production")):
+        recs = [read_record(p) for p in sorted((out / "records").glob("*.json"))]
+        assert [r["resolution"] for r in recs] == [name] * 2
+        assert json.loads((out / "sweep.json").read_text())["resolution"] == name
+        assert relabel_resolutions(out)["relabelled"] == 0  # idempotent
+        Sweep(out, [], resolution=name, clearance=CLEARANCE, progress=False)._check_manifest()
+    # SC records of both settings fit no one name
+    rec = _fake_ok_record("SC-other", "production-v2", dataclasses.asdict(before))
+    write_record(new / "records", dict(rec, packing="SC", clearance=CLEARANCE, mode="cell"))
+    with pytest.raises(ValueError, match="mixes records of resolutions"):
+        relabel_resolutions(new)
+
+
 def test_a_resolution_refined_for_one_packing_keeps_the_other_packings_records(tmp_path):
     # "production" refined its FCC meshes only: resuming recomputes the FCC records (their
     # settings mesh FCC otherwise) and keeps the SC ones, which keep the name

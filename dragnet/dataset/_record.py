@@ -60,6 +60,15 @@ def _json_str(obj) -> str:
     return json.dumps(_clean(obj), sort_keys=True, separators=(",", ":"))
 
 
+def _alike_names(resolution, packing: str) -> list[str]:
+    """The :data:`RESOLUTIONS` names that mesh a cell of ``packing`` as ``resolution`` does.
+
+    In :data:`RESOLUTIONS` order (:meth:`MeshParams.for_packing`).
+    """
+    mine = resolution.for_packing(packing)
+    return [n for n, mp in RESOLUTIONS.items() if mp.for_packing(packing) == mine]
+
+
 def _resolution_name(resolution, packing: str | None = None, prefer: str | None = None) -> str:
     """The :data:`RESOLUTIONS` name of ``resolution`` (a name or :class:`MeshParams`).
 
@@ -74,8 +83,7 @@ def _resolution_name(resolution, packing: str | None = None, prefer: str | None 
         return resolution
     alike = []
     if packing is not None:
-        mine = resolution.for_packing(packing)
-        alike = [n for n, mp in RESOLUTIONS.items() if mp.for_packing(packing) == mine]
+        alike = _alike_names(resolution, packing)
         if prefer in alike:
             return prefer
     for name, mp in RESOLUTIONS.items():

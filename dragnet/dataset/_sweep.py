@@ -40,6 +40,7 @@ from dragnet.unitcells import RESOLUTIONS, GridCase, MeshParams
 from ._cases import unique_cases
 from ._record import (
     RecordError,
+    _alike_names,
     _resolution_name,
     atomic_write_bytes,
     failed_record,
@@ -1208,6 +1209,52 @@ def _name_of(mesh_params, packing: str | None = None, prefer: str | None = None)
     return "custom" if mp is None else _resolution_name(mp, packing, prefer)
 
 
+def _folder_name(out_dir: Path, good: dict, man: dict | None) -> str | None:
+    """The one resolution name that fits every record of a dataset folder.
+
+    A name fits a record when it meshes the record's packing as the record's own
+    ``mesh_params`` do. A setting refined for some packings only meshes the others as before,
+    so one record may fit several names: when ``production`` moves to settings finer on SC
+    only and its former ones are renamed, an FCC record fits both names, an SC record of the
+    former settings only the new name of these, and their folder that one. Among the names
+    fitting all records: the manifest's,
+    else the one most records carry, else that of exactly some record's settings, else the
+    first in :data:`RESOLUTIONS` order. Records without mesh settings (failed before
+    2026-12-21) take the folder's name; a folder of none names itself after the manifest's
+    settings. ``None`` when there is nothing to name.
+
+    Raises
+    ------
+    ValueError
+        When no name fits all records (they were computed with different settings).
+    """
+    fits: list[str] | None = None
+    own, exact = {}, []
+    for cid in sorted(good):
+        rec = good[cid]
+        mp = _stored_mesh_params(rec.get("mesh_params"))
+        if mp is None:
+            continue
+        packing = rec.get("packing")
+        alike = _alike_names(mp, packing) if packing in ("SC", "BCC", "FCC") else []
+        exact += [n for n, m in RESOLUTIONS.items() if m == mp]
+        alike = alike or [_resolution_name(mp)]  # "custom", or the name of exactly these
+        own[cid] = _resolution_name(mp, packing, rec.get("resolution"))
+        fits = alike if fits is None else [n for n in fits if n in alike]
+    if fits is None:
+        # the manifest's settings are those of the sweep's start: they name a folder of no
+        # (successful) records only
+        return _name_of(man["mesh_params"]) if man and man.get("mesh_params") else None
+    if not fits:
+        raise ValueError(f"{out_dir} mixes records of resolutions {sorted(set(own.values()))}")
+    if man and man.get("resolution") in fits:
+        return man["resolution"]
+    held = [good[cid].get("resolution") for cid in own if good[cid].get("resolution") in fits]
+    if held:
+        return max(fits, key=held.count)
+    return next((n for n in exact if n in fits), fits[0])
+
+
 def relabel_resolutions(out_dir: str | os.PathLike) -> dict[str, int]:
     """Give every record of a dataset folder the resolution name of its own mesh settings.
 
@@ -1234,31 +1281,17 @@ def relabel_resolutions(out_dir: str | os.PathLike) -> dict[str, int]:
     with sweep_lock(out_dir):
         good, bad = scan_records(out_dir)
         counts["invalid"] = len(bad)
-        # records without mesh settings (failed before 2026-12-21) take the folder's name
-        # (per packing: a resolution refined for one packing keeps the others' records)
-        names = {
-            cid: _name_of(rec["mesh_params"], rec.get("packing"), rec.get("resolution"))
-            for cid, rec in good.items()
-            if rec.get("mesh_params")
-        }
         path = out_dir / MANIFEST_NAME
         man = json.loads(path.read_text()) if path.exists() else None
-        # the manifest's settings are those of the sweep's start: they name a folder of no
-        # (successful) records only
-        folder = set(names.values()) or (
-            {_name_of(man["mesh_params"])} if man and man.get("mesh_params") else set()
-        )
-        if len(folder) > 1:
-            raise ValueError(f"{out_dir} mixes records of resolutions {sorted(folder)}")
-        for cid, rec in good.items():
-            names.setdefault(cid, next(iter(folder), rec.get("resolution")))
-            if rec.get("resolution") == names[cid]:
+        name = _folder_name(out_dir, good, man)
+        for rec in good.values():
+            if name is None or rec.get("resolution") == name:
                 counts["unchanged"] += 1
                 continue
-            write_record(out_dir / RECORDS_DIR, dict(rec, resolution=names[cid]))
+            write_record(out_dir / RECORDS_DIR, dict(rec, resolution=name))
             counts["relabelled"] += 1
-        if man is not None and folder and man.get("resolution") != next(iter(folder)):
-            man["resolution"] = next(iter(folder))
+        if man is not None and name is not None and man.get("resolution") != name:
+            man["resolution"] = name
             text = json.dumps(man, indent=1, sort_keys=True) + "\n"
             atomic_write_bytes(path, text.encode())
     log.info("%s: %s", out_dir, counts)

@@ -1,0 +1,124 @@
+"""Fold the finished ``production-next`` recompute into the committed datasets.
+
+Run once ``scripts/recompute_production_next.sh --status`` reports every set complete and
+``production`` names the recomputed settings in ``dragnet.unitcells.RESOLUTIONS`` (the
+former ``production`` renamed ``production-v2``). For each of ``table51``, ``random_holdout``
+and ``random_select`` it
+
+1. checks that the v3 folder holds an ok record of every SC and BCC case of the v2 folder
+   (the same seeded cases) and that these records are meshed as ``production`` meshes now;
+2. copies the v2 folder's FCC records into the v3 folder (FCC is meshed alike by both
+   settings: its records stand; they are copied byte for byte, checksums and all);
+3. names every record of both folders after its own settings (``relabel_resolutions``: the
+   v2 folder becomes ``production-v2``, the v3 folder ``production``);
+4. moves ``data/<set>.csv`` to ``data/v2/<set>.csv`` and consolidates: the v2 folder into
+   ``data/v2/<set>.csv``, the v3 folder into ``data/<set>.csv`` (and each folder's own
+   ``dataset.csv``).
+
+Idempotent: a second run copies nothing and rewrites the CSVs with the same rows. Prints a
+JSON summary. Afterwards: retrain the shipped model and rerun the benchmarks that read the
+datasets (``data/README.md``)::
+
+    .venv/bin/python scripts/finish_recompute.py            # --data DIR for a copy of data/
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import logging
+import os
+import shutil
+import sys
+from pathlib import Path
+
+SETS = ("table51", "random_holdout", "random_select")
+
+
+def _ok_ids(good: dict, packings) -> set[str]:
+    return {cid for cid, r in good.items() if r["status"] == "ok" and r["packing"] in packings}
+
+
+def finish(data: Path, allow_partial: bool = False) -> dict:
+    """Steps 1-4 of the module docstring on the datasets under ``data``; the summary."""
+    from dragnet.dataset import consolidate, relabel_resolutions, scan_records
+    from dragnet.dataset._sweep import _stored_mesh_params
+    from dragnet.unitcells import RESOLUTIONS
+
+    sweeps = data / "sweeps"
+    summary = {}
+    for name in SETS:
+        v2, v3 = sweeps / f"{name}-v2", sweeps / f"{name}-v3"
+        for folder in (v2, v3):
+            if not (folder / "records").is_dir():
+                raise SystemExit(f"{folder} is not a dataset folder")
+        good2, bad2 = scan_records(v2)
+        good3, bad3 = scan_records(v3)
+        if bad2 or bad3:
+            raise SystemExit(f"{name}: invalid records {sorted(bad2) + sorted(bad3)}")
+        want = _ok_ids(good2, ("SC", "BCC"))
+        have = _ok_ids(good3, ("SC", "BCC"))
+        missing, extra = sorted(want - have), sorted(have - want)
+        if extra:
+            raise SystemExit(f"{v3} holds cases the v2 set has not: {extra[:3]} ...")
+        if missing and not allow_partial:
+            raise SystemExit(
+                f"{v3} lacks {len(missing)} of the {len(want)} SC and BCC cases "
+                f"(e.g. {missing[0]}): finish scripts/recompute_production_next.sh first"
+            )
+        prod = RESOLUTIONS["production"]
+        for cid in sorted(have):
+            rec = good3[cid]
+            mp = _stored_mesh_params(rec["mesh_params"])
+            if mp is None or mp.for_packing(rec["packing"]) != prod.for_packing(rec["packing"]):
+                raise SystemExit(
+                    f"{v3}/{cid} is not meshed as 'production' meshes {rec['packing']} now: "
+                    "rename the resolutions first (dragnet/unitcells/_gmsh.py)"
+                )
+        copied = 0
+        for cid in sorted(_ok_ids(good2, ("FCC",))):
+            src = v2 / "records" / f"{cid}.json"
+            dst = v3 / "records" / f"{cid}.json"
+            if dst.exists():
+                continue
+            tmp = dst.with_suffix(".json.tmp")
+            shutil.copyfile(src, tmp)
+            os.replace(tmp, dst)  # a crash leaves no half-copied record
+            copied += 1
+        entry = {"fcc_copied": copied, "sc_bcc_missing": len(missing)}
+        for tag, folder in (("v2", v2), ("v3", v3)):
+            entry[f"relabel_{tag}"] = relabel_resolutions(folder)
+        old_csv, kept_csv = data / f"{name}.csv", data / "v2" / f"{name}.csv"
+        if old_csv.exists() and not kept_csv.exists():
+            kept_csv.parent.mkdir(exist_ok=True)
+            os.replace(old_csv, kept_csv)
+        for folder, csv in ((v2, kept_csv), (v3, old_csv)):
+            cons = consolidate(folder, csv)
+            consolidate(folder)  # the folder's own dataset.csv
+            entry[str(csv.relative_to(data))] = {
+                "rows": cons.rows,
+                "left_out": len(cons.stale),
+                "resolutions": sorted({r["resolution"] for r in scan_records(folder)[0].values()}),
+            }
+        summary[name] = entry
+    return summary
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    root = Path(__file__).resolve().parent.parent
+    ap.add_argument("--data", type=Path, default=root / "data", help="data folder (default: data/)")
+    ap.add_argument(
+        "--allow-partial",
+        action="store_true",
+        help="go on with SC or BCC cases missing from v3 (a trial run on a copy of data/)",
+    )
+    args = ap.parse_args(argv)
+    logging.basicConfig(level=logging.WARNING, format="%(message)s")
+    json.dump(finish(args.data, args.allow_partial), sys.stdout, indent=1)
+    print()
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
