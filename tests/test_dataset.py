@@ -463,7 +463,7 @@ def test_relabel_gives_a_folder_the_one_name_that_fits_all_its_packings(tmp_path
     (new / "records" / f"{fcc.case_id}.json").write_bytes(
         (old / "records" / f"{fcc.case_id}.json").read_bytes()
     )
-    monkeypatch.delitem(RESOLUTIONS, "production-next")
+    monkeypatch.delitem(RESOLUTIONS, "production-next", raising=False)
     monkeypatch.setitem(RESOLUTIONS, "production", after)
     monkeypatch.setitem(RESOLUTIONS, "production-v2", before)
     assert relabel_resolutions(old) == {"relabelled": 2, "unchanged": 0, "invalid": 0}
