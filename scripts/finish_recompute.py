@@ -15,9 +15,10 @@ and ``random_select`` it
    ``data/v2/<set>.csv``, the v3 folder into ``data/<set>.csv`` (and each folder's own
    ``dataset.csv``).
 
-Idempotent: a second run copies nothing and rewrites the CSVs with the same rows. Prints a
-JSON summary. Afterwards: retrain the shipped model and rerun the benchmarks that read the
-datasets (``data/README.md``)::
+Then it names the records of every other folder under ``data/sweeps`` after their settings
+too (``mirror-check`` holds ``production-v2`` records). Idempotent: a second run copies
+nothing and rewrites the CSVs with the same rows. Prints a JSON summary. Afterwards: retrain
+the shipped model and rerun the benchmarks that read the datasets (``data/README.md``)::
 
     .venv/bin/python scripts/finish_recompute.py            # --data DIR for a copy of data/
 """
@@ -101,6 +102,12 @@ def finish(data: Path, allow_partial: bool = False) -> dict:
                 "resolutions": sorted({r["resolution"] for r in scan_records(folder)[0].values()}),
             }
         summary[name] = entry
+    done = {f"{n}-{v}" for n in SETS for v in ("v2", "v3")}
+    for folder in sorted(p for p in sweeps.iterdir() if (p / "records").is_dir()):
+        if folder.name not in done:
+            summary[f"sweeps/{folder.name}"] = {"relabel": relabel_resolutions(folder)}
+            if (folder / "dataset.csv").exists():
+                consolidate(folder)
     return summary
 
 

@@ -68,7 +68,10 @@ def test_committed_dataset_rows(name):
         # (0.7-1.3 %, README).
         assert r["balance_error_variational"] < 1e-4, r["case_id"]
         if "mumps" in r["solver"]:
-            assert r["residual"] < 1e-12, r["case_id"]
+            # block low-rank factors (the SC and BCC recompute from its 65th BCC hold-out case
+            # on: "blr 1e-09") leave residuals ~2e-9 (benchmarks/results/mumps_blr.txt)
+            blr = "blr 1e-09" in r["solver"]
+            assert r["residual"] < (1e-8 if blr else 1e-12), r["case_id"]
         assert r["balance_error"] < 0.02, r["case_id"]
         # a few placements in the near-stagnant corners by the contacts (Moffatt eddies) feel
         # a tiny backward drag; both force estimates agree on it
