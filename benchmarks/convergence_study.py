@@ -147,7 +147,9 @@ def main(argv=None):
         path = args.out / f"{name}.json"
         if path.exists():  # resumable, for the same base settings only
             rec = json.loads(path.read_text())
-            if rec.get("refinement") != REFINEMENT or rec.get("base") != dataclasses.asdict(base):
+            # (compared as JSON: per-packing factors are tuples here, lists once stored)
+            mine = json.loads(json.dumps(dataclasses.asdict(base)))
+            if rec.get("refinement") != REFINEMENT or rec.get("base") != mine:
                 raise SystemExit(
                     f"{path} was computed with other base settings or refinement "
                     f"({rec.get('base')}, {rec.get('refinement')}), not those of --base "

@@ -480,6 +480,75 @@ def test_relabel_gives_a_folder_the_one_name_that_fits_all_its_packings(tmp_path
     write_record(new / "records", dict(rec, packing="SC", clearance=CLEARANCE, mode="cell"))
     with pytest.raises(ValueError, match="mixes records of resolutions"):
         relabel_resolutions(new)
+    # stored settings that no longer read as MeshParams are "custom", not the folder's name
+    rec = dict(_fake_ok_record("FCC-odd", "production-v2", None), mesh_params='{"scale": -1}')
+    write_record(old / "records", dict(rec, packing="FCC", clearance=CLEARANCE, mode="cell"))
+    with pytest.raises(ValueError, match=r"mixes records of resolutions \['custom', "):
+        relabel_resolutions(old)
+
+
+def test_finish_recompute_folds_v3_into_the_committed_csvs(tmp_path, monkeypatch):
+    # scripts/finish_recompute.py on a miniature data/: v2 sets (SC and FCC records of the
+    # former settings) and v3 sets (SC records of the new ones); it refuses before the rename
+    # and with a case missing, then copies the FCC records, names the folders production-v2
+    # and production, keeps the v2 CSVs in v2/ (same rows) and is idempotent
+    import dataclasses
+    import runpy
+
+    from dragnet.unitcells import RESOLUTIONS, MeshParams
+
+    finish = runpy.run_path(str(Path(__file__).parents[1] / "scripts/finish_recompute.py"))
+    finish = finish["finish"]
+    before = MeshParams(scale=1.7, packing_h_large=(("FCC", 0.5),))
+    after = dataclasses.replace(before, packing_h_large=(("FCC", 0.5), ("SC", 0.5)))
+    monkeypatch.setitem(RESOLUTIONS, "production", before)
+    monkeypatch.setitem(RESOLUTIONS, "production-next", after)
+    data = tmp_path / "data"
+    cases = [_case("SC", 1e-3, 0.005, 0.005, 0.001 * k) for k in (4, 5)]
+    cases.append(_case("FCC", 1e-3, 0.005, 0.005, 0.005))
+    for name in ("table51", "random_holdout", "random_select"):
+        for v, res, mp, todo in (
+            ("v2", "production", before, cases),
+            ("v3", "production-next", after, cases[:2]),
+        ):
+            out = data / "sweeps" / f"{name}-{v}"
+            for i, case in enumerate(todo):
+                rec = _fake_ok_record(case.case_id, res, dataclasses.asdict(mp))
+                rec.update(packing=case.packing, clearance=CLEARANCE, mode="cell", L=0.01)
+                rec.update(d=case.d, x=case.x, y=case.y, z=case.z)
+                write_record(out / "records", dict(rec, fem_fy=1.0 + i + (v == "v3")))
+            man = {"resolution": res, "clearance": CLEARANCE, "mode": "cell", "stokes": {}}
+            man["mesh_params"] = dataclasses.asdict(mp)
+            (out / "sweep.json").write_text(json.dumps(man))
+        consolidate(data / "sweeps" / f"{name}-v2", data / f"{name}.csv")
+    committed = (data / "table51.csv").read_text()
+    with pytest.raises(SystemExit, match="not meshed as 'production' meshes SC"):
+        finish(data)  # before the rename
+    monkeypatch.delitem(RESOLUTIONS, "production-next")
+    monkeypatch.setitem(RESOLUTIONS, "production", after)
+    monkeypatch.setitem(RESOLUTIONS, "production-v2", before)
+    gone = data / "sweeps" / "random_select-v3" / "records" / f"{cases[0].case_id}.json"
+    kept = gone.read_bytes()
+    gone.unlink()
+    with pytest.raises(SystemExit, match="lacks 1 of the 2 SC and BCC cases"):
+        finish(data)
+    gone.write_bytes(kept)
+    summary = finish(data)
+    assert [summary[n]["fcc_copied"] for n in ("table51", "random_holdout")] == [1, 1]
+    for name in ("table51", "random_holdout", "random_select"):
+        new = read_dataset_csv(data / f"{name}.csv")
+        old = read_dataset_csv(data / "v2" / f"{name}.csv")
+        assert [r["resolution"] for r in new] == ["production"] * 3
+        assert [r["resolution"] for r in old] == ["production-v2"] * 3
+        # (sorted by case id: FCC first) the FCC record as it was, the v3 SC drags
+        assert [r["fem_fy"] for r in new] == [3.0, 2.0, 3.0]
+        assert [r["fem_fy"] for r in old] == [3.0, 1.0, 2.0]
+    assert (data / "v2" / "table51.csv").read_text() == committed.replace(
+        ",production,", ",production-v2,"
+    )
+    again = finish(data)
+    assert again["table51"]["fcc_copied"] == 0
+    assert again["table51"]["relabel_v3"]["relabelled"] == 0
 
 
 def test_a_resolution_refined_for_one_packing_keeps_the_other_packings_records(tmp_path):

@@ -1226,20 +1226,24 @@ def _folder_name(out_dir: Path, good: dict, man: dict | None) -> str | None:
     Raises
     ------
     ValueError
-        When no name fits all records (they were computed with different settings).
+        When no name fits all records (they were computed with different settings; records
+        of settings that no name denotes all count as ``custom``).
     """
     fits: list[str] | None = None
     own, exact = {}, []
     for cid in sorted(good):
         rec = good[cid]
-        mp = _stored_mesh_params(rec.get("mesh_params"))
-        if mp is None:
+        if not rec.get("mesh_params"):
             continue
+        mp = _stored_mesh_params(rec["mesh_params"])
         packing = rec.get("packing")
-        alike = _alike_names(mp, packing) if packing in ("SC", "BCC", "FCC") else []
-        exact += [n for n, m in RESOLUTIONS.items() if m == mp]
-        alike = alike or [_resolution_name(mp)]  # "custom", or the name of exactly these
-        own[cid] = _resolution_name(mp, packing, rec.get("resolution"))
+        if mp is None:  # settings this MeshParams cannot read: no name denotes them
+            own[cid], alike = "custom", ["custom"]
+        else:
+            alike = _alike_names(mp, packing) if packing in ("SC", "BCC", "FCC") else []
+            exact += [n for n, m in RESOLUTIONS.items() if m == mp]
+            alike = alike or [_resolution_name(mp)]  # "custom", or the name of exactly these
+            own[cid] = _resolution_name(mp, packing, rec.get("resolution"))
         fits = alike if fits is None else [n for n in fits if n in alike]
     if fits is None:
         # the manifest's settings are those of the sweep's start: they name a folder of no
