@@ -6,12 +6,12 @@
 # this 2-core VM; run it on an otherwise idle machine, then review the diffs (notes added by
 # hand to the former files are in git) and copy the figures into the READMEs:
 #   scripts/finish_benchmarks.sh            # all steps
-#   scripts/finish_benchmarks.sh train      # one step: train results compare swap leakage figures
+#   scripts/finish_benchmarks.sh train      # one step: stats train results compare swap leakage figures
 cd "$(dirname "$0")/.." || exit 2
 export OMP_NUM_THREADS=1
 R=benchmarks/results
 PY=.venv/bin/python
-steps="${*:-train results compare swap leakage figures}"
+steps="${*:-stats train results compare swap leakage figures}"
 
 stamp() {
     # shellcheck disable=SC1091
@@ -39,6 +39,7 @@ for step in $steps; do
         run $R/train_default.txt $PY benchmarks/train_default.py --seeds $(seq 0 29) \
             --select-on data/random_select.csv
         ;;
+    stats) run $R/dataset_stats.txt $PY benchmarks/dataset_stats.py ;;
     results) run $R/results_table.md $PY benchmarks/results_table.py ;;
     compare) run $R/compare_resolutions.txt $PY benchmarks/compare_resolutions.py ;;
     swap)
@@ -57,7 +58,7 @@ for step in $steps; do
         done
         ;;
     *)
-        echo "unknown step $step (train results compare swap leakage figures)" >&2
+        echo "unknown step $step (stats train results compare swap leakage figures)" >&2
         exit 2
         ;;
     esac

@@ -1,0 +1,102 @@
+"""What a dataset holds and what it cost, per packing: the figures data/README.md quotes.
+
+    .venv/bin/python benchmarks/dataset_stats.py [SOURCE ...] [--json]
+
+SOURCE is a consolidated CSV or a sweep folder (read record by record); default: the committed
+``data/table51.csv``, ``data/random_holdout.csv`` and ``data/random_select.csv``. Printed per
+source and packing: the ok rows; how many were solved and how many are images of a solved
+cell (``reflected_from``, ``dragnet generate --reflect``); the solved ones by the mirror planes
+they were solved on (``mirror``: none, x, z, xz) with the median ``wall_time_s`` of each
+kind; the worker-hours of all solves; the surface-integral balance error (median, max) and
+the largest variational one; the largest residual; how many drags are not positive; the
+median unknowns of the whole-cell solves.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import statistics
+import sys
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+DEFAULT = ["data/table51.csv", "data/random_holdout.csv", "data/random_select.csv"]
+
+
+def rows_of(source: Path) -> list[dict]:
+    """The ``ok`` rows of a sweep folder or a consolidated CSV."""
+    from dragnet.dataset import read_dataset_csv, scan_records
+
+    if source.is_dir():
+        good, _ = scan_records(source)
+        rows = list(good.values())
+    else:
+        rows = read_dataset_csv(source)
+    return [r for r in rows if r.get("status") == "ok"]
+
+
+def stats(rows: list[dict]) -> dict:
+    """The figures of one packing's rows."""
+    solved = [r for r in rows if not r.get("reflected_from")]
+    by_mirror = {}
+    for r in solved:
+        by_mirror.setdefault(r.get("mirror") or "none", []).append(r)
+    whole = by_mirror.get("none", [])
+    return {
+        "ok": len(rows),
+        "solved": len(solved),
+        "images": len(rows) - len(solved),
+        "mirror": {
+            k: {"n": len(v), "median_wall_s": statistics.median(r["wall_time_s"] for r in v)}
+            for k, v in sorted(by_mirror.items())
+        },
+        "worker_hours": sum(r["wall_time_s"] for r in solved) / 3600,
+        "balance_median": statistics.median(r["balance_error"] for r in solved),
+        "balance_max": max(r["balance_error"] for r in solved),
+        "balance_variational_max": max(r["balance_error_variational"] for r in solved),
+        "residual_max": max(r["residual"] for r in solved),
+        "nonpositive_drags": sum(r["fem_drag"] <= 0 for r in rows),
+        "median_dofs_whole": statistics.median(r["n_dofs"] for r in whole) if whole else None,
+        "resolutions": sorted({r["resolution"] for r in rows}),
+    }
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("sources", nargs="*", type=Path, help="CSV files or sweep folders")
+    ap.add_argument("--json", action="store_true", help="print the figures as JSON")
+    args = ap.parse_args(argv)
+    sources = args.sources or [ROOT / p for p in DEFAULT]
+    out = {}
+    for src in sources:
+        if not src.exists():
+            print(f"{src}: not found", file=sys.stderr)
+            return 2
+        rows = rows_of(src)
+        packs = sorted({r["packing"] for r in rows}, key=("SC", "BCC", "FCC").index)
+        out[str(src)] = {p: stats([r for r in rows if r["packing"] == p]) for p in packs}
+    if args.json:
+        print(json.dumps(out, indent=1))
+        return 0
+    for src, per in out.items():
+        print(f"{src}")
+        for p, s in per.items():
+            mirror = ", ".join(
+                f"{k} {v['n']} ({v['median_wall_s']:.1f} s)" for k, v in s["mirror"].items()
+            )
+            dofs = f"{s['median_dofs_whole']:.0f}" if s["median_dofs_whole"] else "-"
+            print(
+                f"  {p:<3} ok {s['ok']:5d} = solved {s['solved']} + images {s['images']}; "
+                f"solved on planes (median wall time): {mirror}; {s['worker_hours']:.1f} "
+                f"worker-h; balance median {100 * s['balance_median']:.2f} %, max "
+                f"{100 * s['balance_max']:.2f} %, variational max "
+                f"{s['balance_variational_max']:.1e}; residual max {s['residual_max']:.1e}; "
+                f"drag <= 0: {s['nonpositive_drags']}; median unknowns whole {dofs}; "
+                f"{'/'.join(s['resolutions'])}"
+            )
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
