@@ -8,14 +8,16 @@ source and packing: the ok rows; how many were solved and how many are images of
 cell (``reflected_from``, ``dragnet generate --reflect``); the solved ones by the mirror planes
 they were solved on (``mirror``: none, x, z, xz) with the median ``wall_time_s`` of each
 kind; the worker-hours of all solves; the surface-integral balance error (median, max) and
-the largest variational one; the largest residual; how many drags are not positive; the
-median unknowns of the whole-cell solves.
+the largest variational one; the largest residual; how many drags are not positive (or not
+numbers); the median unknowns of the whole-cell solves. Missing values are left out; a figure
+no row has prints as "-".
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import math
 import statistics
 import sys
 from pathlib import Path
@@ -36,30 +38,51 @@ def rows_of(source: Path) -> list[dict]:
     return [r for r in rows if r.get("status") == "ok"]
 
 
+def _values(rows, key) -> list[float]:
+    """The finite numbers of one column (a CSV's empty cells read as None)."""
+    out = []
+    for r in rows:
+        v = r.get(key)
+        if isinstance(v, int | float) and math.isfinite(v):
+            out.append(float(v))
+    return out
+
+
+def _median(values):
+    return statistics.median(values) if values else None
+
+
 def stats(rows: list[dict]) -> dict:
-    """The figures of one packing's rows."""
+    """The figures of one packing's rows (None where no row has the value)."""
     solved = [r for r in rows if not r.get("reflected_from")]
     by_mirror = {}
     for r in solved:
         by_mirror.setdefault(r.get("mirror") or "none", []).append(r)
-    whole = by_mirror.get("none", [])
+    balance = _values(solved, "balance_error")
+    variational = _values(solved, "balance_error_variational")
+    residual = _values(solved, "residual")
     return {
         "ok": len(rows),
         "solved": len(solved),
         "images": len(rows) - len(solved),
         "mirror": {
-            k: {"n": len(v), "median_wall_s": statistics.median(r["wall_time_s"] for r in v)}
+            k: {"n": len(v), "median_wall_s": _median(_values(v, "wall_time_s"))}
             for k, v in sorted(by_mirror.items())
         },
-        "worker_hours": sum(r["wall_time_s"] for r in solved) / 3600,
-        "balance_median": statistics.median(r["balance_error"] for r in solved),
-        "balance_max": max(r["balance_error"] for r in solved),
-        "balance_variational_max": max(r["balance_error_variational"] for r in solved),
-        "residual_max": max(r["residual"] for r in solved),
-        "nonpositive_drags": sum(r["fem_drag"] <= 0 for r in rows),
-        "median_dofs_whole": statistics.median(r["n_dofs"] for r in whole) if whole else None,
-        "resolutions": sorted({r["resolution"] for r in rows}),
+        "worker_hours": sum(_values(solved, "wall_time_s")) / 3600,
+        "balance_median": _median(balance),
+        "balance_max": max(balance, default=None),
+        "balance_variational_max": max(variational, default=None),
+        "residual_max": max(residual, default=None),
+        # a drag that is not a finite number counts too: it is no usable label
+        "nonpositive_drags": len(rows) - sum(v > 0 for v in _values(rows, "fem_drag")),
+        "median_dofs_whole": _median(_values(by_mirror.get("none", []), "n_dofs")),
+        "resolutions": sorted({str(r.get("resolution")) for r in rows}),
     }
+
+
+def _fmt(value, spec: str, scale: float = 1.0) -> str:
+    return "-" if value is None else format(scale * value, spec)
 
 
 def main(argv=None) -> int:
@@ -83,16 +106,18 @@ def main(argv=None) -> int:
         print(f"{src}")
         for p, s in per.items():
             mirror = ", ".join(
-                f"{k} {v['n']} ({v['median_wall_s']:.1f} s)" for k, v in s["mirror"].items()
+                f"{k} {v['n']} ({_fmt(v['median_wall_s'], '.1f')} s)"
+                for k, v in s["mirror"].items()
             )
-            dofs = f"{s['median_dofs_whole']:.0f}" if s["median_dofs_whole"] else "-"
             print(
                 f"  {p:<3} ok {s['ok']:5d} = solved {s['solved']} + images {s['images']}; "
-                f"solved on planes (median wall time): {mirror}; {s['worker_hours']:.1f} "
-                f"worker-h; balance median {100 * s['balance_median']:.2f} %, max "
-                f"{100 * s['balance_max']:.2f} %, variational max "
-                f"{s['balance_variational_max']:.1e}; residual max {s['residual_max']:.1e}; "
-                f"drag <= 0: {s['nonpositive_drags']}; median unknowns whole {dofs}; "
+                f"solved on planes (median wall time): {mirror or '-'}; "
+                f"{s['worker_hours']:.1f} worker-h; balance median "
+                f"{_fmt(s['balance_median'], '.2f', 100)} %, max "
+                f"{_fmt(s['balance_max'], '.2f', 100)} %, variational max "
+                f"{_fmt(s['balance_variational_max'], '.1e')}; residual max "
+                f"{_fmt(s['residual_max'], '.1e')}; drag <= 0: {s['nonpositive_drags']}; "
+                f"median unknowns whole {_fmt(s['median_dofs_whole'], '.0f')}; "
                 f"{'/'.join(s['resolutions'])}"
             )
     return 0
