@@ -13,23 +13,11 @@ errors shows an error that geometrically similar levels miss.
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from convergence_study import analyse  # noqa: E402
-
-
-def load(folders) -> dict[str, dict]:
-    """Stored studies by case name (later folders win)."""
-    recs = {}
-    for folder in folders:
-        for path in sorted(Path(folder).glob("*.json")):
-            rec = json.loads(path.read_text())
-            if "levels" in rec:
-                recs[rec["name"]] = rec
-    return recs
+from convergence_study import analyse, load_studies  # noqa: E402
 
 
 def main(argv=None) -> int:
@@ -37,7 +25,7 @@ def main(argv=None) -> int:
     ap.add_argument("--new", nargs="+", type=Path, required=True, help="study folders")
     ap.add_argument("--old", nargs="+", type=Path, required=True, help="study folders")
     args = ap.parse_args(argv)
-    new, old = load(args.new), load(args.old)
+    new, old = load_studies(args.new), load_studies(args.old)
     print(
         "| case | new 1x drag | new extrapolation | old extrapolation | difference "
         "| new 1x vs old extrapolation |"

@@ -95,14 +95,20 @@ def summarise(records) -> list[str]:
     return lines
 
 
-def reanalyse(folders, out=None) -> int:
-    """Summarise stored studies (later folders override cases of the same name)."""
+def load_studies(folders) -> dict[str, dict]:
+    """Stored studies by case name (later folders override cases of the same name)."""
     recs = {}
     for folder in folders:
         for path in sorted(Path(folder).glob("*.json")):
             rec = json.loads(path.read_text())
             if "levels" in rec:
                 recs[rec["name"]] = rec
+    return recs
+
+
+def reanalyse(folders, out=None) -> int:
+    """Summarise stored studies (later folders override cases of the same name)."""
+    recs = load_studies(folders)
     text = "\n".join(
         [
             "Reanalysed with the effective refinement ratios and the GCI "
