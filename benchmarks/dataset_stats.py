@@ -23,19 +23,10 @@ import sys
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT / "benchmarks"))
+from swap_pairs import rows_of  # noqa: E402  (the ok rows of a folder or a CSV)
+
 DEFAULT = ["data/table51.csv", "data/random_holdout.csv", "data/random_select.csv"]
-
-
-def rows_of(source: Path) -> list[dict]:
-    """The ``ok`` rows of a sweep folder or a consolidated CSV."""
-    from dragnet.dataset import read_dataset_csv, scan_records
-
-    if source.is_dir():
-        good, _ = scan_records(source)
-        rows = list(good.values())
-    else:
-        rows = read_dataset_csv(source)
-    return [r for r in rows if r.get("status") == "ok"]
 
 
 def _values(rows, key) -> list[float]:

@@ -62,14 +62,7 @@ def finish(data: Path, allow_partial: bool = False) -> dict:
     committed one in anything but the resolution names.
     """
     from dragnet.dataset import consolidate, relabel_resolutions, scan_records
-    from dragnet.dataset._sweep import _stored_mesh_params
-    from dragnet.unitcells import RESOLUTIONS
-
-    prod = RESOLUTIONS["production"]
-
-    def meshed_as_production(rec) -> bool:
-        mp = _stored_mesh_params(rec["mesh_params"])
-        return mp is not None and mp.for_packing(rec["packing"]) == prod.for_packing(rec["packing"])
+    from dragnet.dataset._sweep import _meshed_alike
 
     sweeps = data / "sweeps"
     summary, checked = {}, {}
@@ -101,7 +94,7 @@ def finish(data: Path, allow_partial: bool = False) -> dict:
             )
         for cid in sorted(have) + sorted(fcc):
             rec = (good3 if cid in have else good2)[cid]
-            if not meshed_as_production(rec):
+            if not _meshed_alike(rec, rec["packing"], "production"):
                 raise SystemExit(
                     f"{name}/{cid} is not meshed as 'production' meshes {rec['packing']} now "
                     "(for SC and BCC: rename the resolutions first, dragnet/unitcells/_gmsh.py)"

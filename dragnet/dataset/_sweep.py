@@ -1240,9 +1240,10 @@ def _folder_name(out_dir: Path, good: dict, man: dict | None) -> str | None:
         if mp is None:  # settings this MeshParams cannot read: no name denotes them
             own[cid], alike = "custom", ["custom"]
         else:
-            alike = _alike_names(mp, packing) if packing in ("SC", "BCC", "FCC") else []
-            exact += [n for n, m in RESOLUTIONS.items() if m == mp]
-            alike = alike or [_resolution_name(mp)]  # "custom", or the name of exactly these
+            exact.append(_resolution_name(mp))  # the name of exactly these, else "custom"
+            alike = (_alike_names(mp, packing) if packing in ("SC", "BCC", "FCC") else []) or [
+                exact[-1]
+            ]
             own[cid] = _resolution_name(mp, packing, rec.get("resolution"))
         fits = alike if fits is None else [n for n in fits if n in alike]
     if fits is None:
