@@ -1,5 +1,6 @@
 #!/bin/sh
-# Recompute the SC and BCC cases of the three datasets at the `production-next` mesh setting
+# Recompute the SC and BCC cases of the three datasets at the `production` mesh setting (named
+# `production-next` while this ran; the former `production` is `production-v2`)
 # (FCC is meshed as at `production`: its records stand). Resumable: every sweep skips the
 # cases already recorded, so rerun this script until `--status` reports all of them done
 # (a failed case stays failed on a rerun: pass --retry-failed to solve it again).
@@ -20,7 +21,7 @@ extra="$*"
 # record's solver description ("blr 1e-09") and residual say which was used
 # (the caller's PETSC_OPTIONS come last, so they win)
 export PETSC_OPTIONS="-dragnet_direct_mat_mumps_icntl_35 2 -dragnet_direct_mat_mumps_cntl_7 1e-9 ${PETSC_OPTIONS:-}"
-G=".venv/bin/dragnet generate --clearance 2e-5 --resolution production-next --workers ${WORKERS:-2}"
+G=".venv/bin/dragnet generate --clearance 2e-5 --resolution production --workers ${WORKERS:-2}"
 # shellcheck disable=SC2086
 rc=0
 run() {

@@ -38,7 +38,10 @@ def _rows(name):
         "table51.csv",
         "random_holdout.csv",
         "random_select.csv",
-        # the first production setting's sets, kept for comparison
+        # the former production settings' sets, kept for comparison
+        "v2/table51.csv",
+        "v2/random_holdout.csv",
+        "v2/random_select.csv",
         "v1/table51.csv",
         "v1/random_holdout.csv",
         "v1/random_select.csv",
@@ -130,6 +133,8 @@ def test_datasets_are_complete():
         ("table51", "BCC-d0.0001000-x0.0010000-y0.0010000-z0.0050000"),
         ("table51-v2", "BCC-d0.0001000-x0.0010000-y0.0010000-z0.0050000"),
         ("table51-v2", "SC-d0.0009000-x0.0055000-y0.0045000-z0.0055000"),
+        ("table51-v3", "BCC-d0.0001000-x0.0010000-y0.0010000-z0.0050000"),  # on z = L/2
+        ("table51-v3", "SC-d0.0009000-x0.0055000-y0.0045000-z0.0055000"),
         ("random_holdout-v2", "FCC-d0.0001856-x0.0019472-y0.0082115-z0.0033286"),
         ("mirror-check", "BCC-d0.0012000-x0.0010000-y0.0010000-z0.0050000"),  # on z = L/2
         ("mirror-check", "SC-d0.0014000-x0.0050000-y0.0035000-z0.0050000"),  # both planes
@@ -170,47 +175,27 @@ def test_the_mesh_of_a_committed_record_is_reproduced(folder, case_id):
     assert fluid / rec["L"] ** 3 == pytest.approx(rec["porosity_mesh"], rel=5e-5)
 
 
-def test_the_recomputed_records_use_the_current_production_setting():
-    # the recompute at the new production setting (data/sweeps/*-v2, complete, consolidated
-    # into data/*.csv): every record ok, one setting, the one "production" names now
-    from dragnet.dataset import scan_records
-
-    folders = sorted((DATA / "sweeps").glob("*-v2"))
+@pytest.mark.parametrize(("version", "name"), [("v2", "production-v2"), ("v3", "production")])
+def test_the_recomputed_records_use_one_named_setting(version, name):
+    # the recomputes (data/sweeps/*-v2 at the former production settings, consolidated into
+    # data/v2/*.csv; *-v3 at the current ones, into data/*.csv): every record ok, at the one
+    # setting its name denotes, with variational forces balanced to solver precision; at
+    # production the surface integral meets the 0.5 % target too
+    folders = sorted((DATA / "sweeps").glob(f"*-{version}"))
     if not folders:
-        pytest.skip("no recomputed dataset is committed")
+        pytest.skip(f"no *-{version} dataset is committed")
     for folder in folders:
         good, bad = scan_records(folder)
         assert not bad, bad
         assert good, f"{folder} holds no records"
         for rec in good.values():
-            assert rec["status"] == "ok", (rec["case_id"], rec["error"])
-            assert rec["resolution"] == "production", rec["case_id"]
-            assert rec["balance_error_variational"] < 1e-4, rec["case_id"]
-            _assert_name_denotes("production", rec["mesh_params"], rec["packing"])
-
-
-def test_the_records_of_the_production_next_recompute_are_sound():
-    # the recompute under way (data/sweeps/*-v3, SC and BCC at production-next; partial until
-    # complete): every record written so far is ok, at that one setting, with variational
-    # forces balanced to solver precision and the surface integral within the 0.5 % target
-    from dragnet.dataset import scan_records
-
-    folders = sorted((DATA / "sweeps").glob("*-v3"))
-    if not folders:
-        pytest.skip("no production-next records are committed")
-    n = 0
-    for folder in folders:
-        good, bad = scan_records(folder)
-        assert not bad, bad
-        for rec in good.values():
             cid = rec["case_id"]
             assert rec["status"] == "ok", (cid, rec["error"])
-            assert rec["resolution"] == "production-next" and rec["packing"] in ("SC", "BCC"), cid
-            _assert_name_denotes("production-next", rec["mesh_params"], rec["packing"])
+            assert rec["resolution"] == name, cid
             assert rec["balance_error_variational"] < 1e-4, cid
-            assert rec["balance_error"] <= 0.005, (cid, rec["balance_error"])
-            n += 1
-    assert n > 0
+            _assert_name_denotes(name, rec["mesh_params"], rec["packing"])
+            if name == "production":
+                assert rec["balance_error"] <= 0.005, (cid, rec["balance_error"])
 
 
 def test_reflected_records_are_the_mirror_images_of_solved_records_of_their_folder():
@@ -237,20 +222,17 @@ def test_reflected_records_are_the_mirror_images_of_solved_records_of_their_fold
         pytest.skip("no reflected records are committed")
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="unmet target of the Stokes issue: the surface-integral balance of the committed "
-    "(production) solves is SC 0.58-1.14 %, BCC 0.64-0.78 %, FCC 0.22-0.24 %, converging "
-    "~O(h) with the skeleton mesh (README, benchmarks/results/surface_balance.txt); the "
-    "variational forces balance to <= 3.5e-5. production-next meets it on the skeleton cells "
-    "(test_stokes.py); its SC and BCC datasets are being recomputed (data/sweeps/*-v3)",
-)
 def test_surface_integral_balance_meets_the_half_percent_target():
-    worst = max(r["balance_error"] for r in _rows("table51.csv") + _rows("random_holdout.csv"))
+    # the Stokes issue's target for the committed (production) solves; at production-v2 the
+    # worst was 1.14 % (SC; data/v2/), converging ~O(h) with the large spheres' mesh
+    # (README, benchmarks/results/surface_balance.txt)
+    rows = [r for n in ("table51", "random_holdout", "random_select") for r in _rows(f"{n}.csv")]
+    assert {r["resolution"] for r in rows} == {"production"}
+    worst = max(r["balance_error"] for r in rows)
     assert worst <= 0.005, f"worst surface-integral balance error {worst:.4f}"
 
 
-#: estimated discretisation error of ``production`` drags, median and worst of the study
+#: estimated discretisation error of ``production-v2`` drags, median and worst of the study
 #: (benchmarks/results/convergence-production-current.md, scale 1.0)
 _ERR_MEDIAN, _ERR_WORST = 0.0032, 0.0104
 
@@ -278,6 +260,7 @@ def test_cells_related_by_a_symmetry_feel_the_same_forces(transform):
     # cell on y = L/2 is its own image, so there Fx = Fz = 0).
     from dragnet.dataset import map_force, swap_pairs
 
+    # the v2 grid (production-v2): its cells were solved independently, most of v3 are images
     folder = DATA / "sweeps" / "table51-v2"
     if not folder.is_dir():
         pytest.skip("no recomputed grid is committed")

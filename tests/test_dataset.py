@@ -504,20 +504,24 @@ def test_a_resolution_refined_for_one_packing_keeps_the_other_packings_records(t
     summary = SweepSummary(out_dir=str(out), total=2)
     todo, _, _ = sweep._classify(summary)
     assert [c.case_id for c in todo] == [fcc.case_id] and summary.skipped == 1
-    # names per packing: the settings "production" had before its FCC refinement name SC
-    # records "production" still, FCC records nothing
-    prod = RESOLUTIONS["production"]
-    assert dict(prod.packing_h_large).get("FCC", 1.0) < 1.0
+    # names per packing: the settings "production-v2" had before its FCC refinement name SC
+    # records "production-v2" still, FCC records nothing
+    prod = RESOLUTIONS["production-v2"]
+    assert dict(prod.packing_h_large) == {"FCC": 0.5}
     old_prod = dataclasses.asdict(dataclasses.replace(prod, packing_h_large=()))
-    assert _name_of(old_prod, "SC") == _name_of(old_prod, "BCC") == "production"
+    assert _name_of(old_prod, "SC") == "production-v2"
+    assert _name_of(old_prod, "BCC", prefer="production-v2") == "production-v2"
     assert _name_of(old_prod, "FCC") == _name_of(old_prod) == "custom"
-    assert _name_of(dataclasses.asdict(prod), "FCC") == "production"
+    # "production" refined SC and BCC since: both names mesh FCC alike
+    assert _name_of(dataclasses.asdict(prod), "FCC") == "production-v2"
+    assert _name_of(dataclasses.asdict(prod), "FCC", prefer="production") == "production"
+    assert _name_of(dataclasses.asdict(prod), "SC", prefer="production") == "production-v2"
     assert relabel_resolutions(out) == {"relabelled": 0, "unchanged": 2, "invalid": 0}
-    # "fast" and "production" mesh BCC alike: a BCC record keeps whichever name it has
+    # "fast" and "production-v2" mesh BCC alike: a BCC record keeps whichever name it has
     fast = dataclasses.asdict(RESOLUTIONS["fast"])
     assert _name_of(fast, "BCC", prefer="fast") == "fast"
-    assert _name_of(fast, "BCC", prefer="production") == "production"
-    assert _name_of(fast, "SC", prefer="production") == "fast"
+    assert _name_of(fast, "BCC", prefer="production-v2") == "production-v2"
+    assert _name_of(fast, "SC", prefer="production-v2") == "fast"
 
 
 def test_a_record_of_another_pressure_drop_or_viscosity_is_not_trusted(tmp_path):

@@ -246,14 +246,19 @@ def test_packing_scale_validates_and_survives_json():
         ):
             with pytest.raises(ValueError, match=f"{field}.*{match}"):
                 MeshParams(**{field: bad})
-    # "production" = "fast" at the 0.83x level of its convergence study on SC and FCC only
-    acc, fast = RESOLUTIONS["production"], RESOLUTIONS["fast"]
+    # "production-v2" = "fast" at the 0.83x level of its convergence study on SC and FCC only
+    acc, fast = RESOLUTIONS["production-v2"], RESOLUTIONS["fast"]
     for p in ("SC", "FCC"):
         assert acc.scale_for(p) == fast.refined(1 / 1.2).scale
     assert acc.scale_for("BCC") == fast.scale
     # ... with the large spheres' size halved on FCC (its throats converge slowest)
     assert acc.for_packing("FCC").h_large == fast.h_large / 2
     assert acc.for_packing("SC").h_large == acc.for_packing("BCC").h_large == fast.h_large
+    # "production": "production-v2" with the large spheres' size x 0.5 on SC, x 0.6 on BCC
+    prod = RESOLUTIONS["production"]
+    assert prod.for_packing("FCC") == acc.for_packing("FCC")
+    for p, f in (("SC", 0.5), ("BCC", 0.6)):
+        assert prod.for_packing(p) == replace(acc.for_packing(p), h_large=fast.h_large * f)
 
 
 def test_for_packing_folds_the_per_packing_factors():

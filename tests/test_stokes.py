@@ -169,12 +169,12 @@ def test_variational_forces_balance_to_solver_tolerance(coarse_results, packing)
 
 @pytest.mark.slow
 @pytest.mark.parametrize("packing", ["SC", "BCC", "FCC"])
-def test_surface_integral_balances_within_half_a_percent_at_production_next(packing):
+def test_surface_integral_balances_within_half_a_percent_at_production(packing):
     # the raw surface integral of the traction over all spheres of a skeleton cell (touching
-    # spheres, no small sphere) against ΔP·L²: at ``production`` SC and BCC miss 0.5 %
-    # (1.09 %, 0.73 %; the error is the large spheres' wall gradient), ``production-next``
+    # spheres, no small sphere) against ΔP·L²: at ``production-v2`` SC and BCC miss 0.5 %
+    # (1.09 %, 0.73 %; the error is the large spheres' wall gradient), ``production``
     # refines their surface mesh (SC 0.39 %, BCC 0.32 %, FCC 0.23 % here)
-    res = solve(UnitCell.from_params(packing), "production-next", StokesParams(solver="direct"))
+    res = solve(UnitCell.from_params(packing), "production", StokesParams(solver="direct"))
     assert res.balance_error <= 0.005
     assert res.balance_error_variational < 1e-7
 

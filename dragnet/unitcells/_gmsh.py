@@ -191,7 +191,8 @@ def _packing_factors(name: str, value) -> tuple:
 #: ``random_select``), and ``coarse``/``fine`` are it scaled by 1.6/0.6 (the test meshes).
 #: ``fast``: finer skeleton surfaces (the pore throats set the flow around the small sphere),
 #: coarser grading away from the spheres and across the near-contact gaps, cheaper 1-D and
-#: 2-D meshing (median 1.27 %, worst 5.16 %, FCC). ``production``: ``fast`` refined by 1/1.2
+#: 2-D meshing (median 1.27 %, worst 5.16 %, FCC). ``production-v2`` (``production`` until
+#: the recompute of 2026-12; ``data/v2/``, ``data/sweeps/*-v2``): ``fast`` refined by 1/1.2
 #: on SC and FCC (that study's 0.83x level there, 1x on BCC: 0.84 % median, 2.40 % worst),
 #: and ``h_large`` halved on FCC: without it (the setting of 2026-12-17, ``convergence-
 #: production/``: median 0.87 %, SC and BCC <= 1.33 %, FCC 3.0-4.9 %) the FCC drags still rose
@@ -213,14 +214,14 @@ _FAST = MeshParams(
     algorithm2d=5,
     lc_integration_precision=1e-3,
 )
-_PRODUCTION = replace(
+_PRODUCTION_V2 = replace(
     _FAST, packing_scale=(("SC", 1 / 1.2), ("FCC", 1 / 1.2)), packing_h_large=(("FCC", 0.5),)
 )
-#: ``production-next``: ``production`` with ``h_large`` x 0.5 on SC and x 0.6 on BCC (FCC
-#: unchanged), the candidate successor whose datasets are being recomputed
-#: (``data/sweeps/*-v3``, SC and BCC only; ``scripts/recompute_production_next.sh``).
+#: ``production``: ``production-v2`` with ``h_large`` x 0.5 on SC and x 0.6 on BCC (FCC
+#: unchanged, so its records stand), named ``production-next`` while the SC and BCC cases of
+#: the datasets were recomputed (``data/sweeps/*-v3``; ``scripts/recompute_production_next.sh``).
 #: Refining the large spheres' mesh alone (``benchmarks/skeleton_resolution.py``,
-#: ``benchmarks/results/skeleton_resolution.txt``) showed the ``production`` small-sphere
+#: ``benchmarks/results/skeleton_resolution.txt``) showed the ``production-v2`` small-sphere
 #: drags low by 0.5-1.35 % (SC) and up to 0.84 % (BCC) on the convergence study's cases, and up
 #: to 2.1 % on BCC grid cases (``benchmarks/results/compare_production_next.txt``), an error
 #: that the geometrically similar levels of that study miss (it cancels against the small
@@ -228,13 +229,13 @@ _PRODUCTION = replace(
 #: skeleton-only cells is 0.39 % (SC) and 0.32 % (BCC) at these factors against 1.09 % and
 #: 0.73 % (``benchmarks/results/surface_balance_h_large.txt``; grid cases with a small sphere
 #: reach ~1.05x their skeleton's). Cost: about twice the unknowns of a grid case.
-_PRODUCTION_NEXT = replace(_PRODUCTION, packing_h_large=(("BCC", 0.6), ("FCC", 0.5), ("SC", 0.5)))
+_PRODUCTION = replace(_PRODUCTION_V2, packing_h_large=(("BCC", 0.6), ("FCC", 0.5), ("SC", 0.5)))
 RESOLUTIONS = {
     "coarse": _PRODUCTION_V1.refined(1.6),
     "production": _PRODUCTION,
-    "production-next": _PRODUCTION_NEXT,
     "fine": _PRODUCTION_V1.refined(0.6),
     "fast": _FAST,
+    "production-v2": _PRODUCTION_V2,
     "production-v1": _PRODUCTION_V1,
 }
 
