@@ -8,9 +8,10 @@ left out, since they repeat their source) with the rows of a consolidated CSV (`
 ``case_id``. Printed per pair and packing: how many cases matched (of the rows of ``OLD``), the
 median and the 5–95 % range of ``fem_drag_new / fem_drag_old − 1``, and the surface-integral and
 variational balance errors of the new records. The defaults compare the recompute at
-``production`` (``data/sweeps/*-v2``, consolidated into ``data/*.csv``) with the
-``production-v1`` CSVs kept in ``data/v1/``; these are the figures quoted in
-``data/README.md`` and the README.
+``production`` (``data/sweeps/*-v3``, consolidated into ``data/*.csv``) with the
+``production-v2`` CSVs kept in ``data/v2/``, and that one (``data/sweeps/*-v2``) with the
+``production-v1`` CSVs in ``data/v1/``; these are the figures quoted in ``data/README.md`` and
+the README.
 """
 
 from __future__ import annotations
@@ -24,7 +25,8 @@ import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
 DEFAULT_PAIRS = [
-    f"data/sweeps/{name}-v2=data/v1/{name}.csv"
+    f"data/sweeps/{name}-{new}=data/{old}/{name}.csv"
+    for new, old in (("v3", "v2"), ("v2", "v1"))
     for name in ("table51", "random_holdout", "random_select")
 ]
 

@@ -49,19 +49,20 @@ from convergence_study import CASES  # noqa: E402
 def _mesh_params(packing: str, factor: float):
     from dragnet.unitcells import RESOLUTIONS
 
-    base = RESOLUTIONS["production"]
+    # the study's base: the settings named "production" when it ran (production-v2 since)
+    base = RESOLUTIONS["production-v2"]
     f = dict(base.packing_h_large)
     f[packing] = f.get(packing, 1.0) * factor
     return replace(base, packing_h_large=tuple(sorted(f.items())))
 
 
 def _base_key() -> dict:
-    """The production settings the factors apply to (a row of other settings is not reused)."""
+    """The base settings the factors apply to (a row of other settings is not reused)."""
     import dataclasses
 
     from dragnet.unitcells import RESOLUTIONS
 
-    return json.loads(json.dumps(dataclasses.asdict(RESOLUTIONS["production"])))
+    return json.loads(json.dumps(dataclasses.asdict(RESOLUTIONS["production-v2"])))
 
 
 def grid_cases(ids) -> list[tuple]:

@@ -2,7 +2,7 @@
 
 The variational forces balance ΔP·L² to solver precision on any mesh; the raw surface integral
 of the traction does not, and its error is set by the large spheres' resolution. This script
-solves skeleton cells (no small sphere) at the production settings scaled by ``--scales``
+solves skeleton cells (no small sphere) at the production-v2 settings scaled by ``--scales``
 (every size × scale) and prints dofs, the surface balance error, the permeability and the
 solve time, so that the mesh a 0.5 % surface balance would need can be read off.
 
@@ -55,21 +55,22 @@ def main(argv=None) -> int:
         nargs="+",
         default=[],
         metavar="FIELD=VALUE",
-        help="production's MeshParams with these fields replaced (e.g. growth=0.5)",
+        help="production-v2's MeshParams with these fields replaced (e.g. growth=0.5)",
     )
     ap.add_argument(
         "--h-large",
         nargs="+",
         default=[],
         metavar="PACKING=FACTOR",
-        help="factor on h_large per packing instead of production's (e.g. SC=0.5 BCC=0.5)",
+        help="factor on h_large per packing instead of production-v2's (e.g. SC=0.5 BCC=0.5)",
     )
     args = ap.parse_args(argv)
 
     from dragnet.stokes import StokesParams, solve_mesh
     from dragnet.unitcells import RESOLUTIONS, UnitCell, mesh_cell
 
-    base = RESOLUTIONS["production"]
+    # the study's base: the settings named "production" when it ran (production-v2 since)
+    base = RESOLUTIONS["production-v2"]
     if args.h_large:
         factors = dict(base.packing_h_large)
         for item in args.h_large:

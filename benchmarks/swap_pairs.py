@@ -7,8 +7,9 @@ and the Table 5.1 grid holds both cells of many such pairs; a cell on the plane 
 itself. Each cell is meshed on its own, so the pairs measure the part of the mesh error that
 changes with the placement (precision), not a bias that all cells of one resolution share.
 Printed per packing and SOURCE (a sweep folder, read record by record, or a consolidated CSV;
-default: the committed ``data/table51.csv`` (``production``) and ``data/v1/table51.csv``
-(``production-v1``)): the
+default: the committed ``data/table51.csv`` (``production``; most of its SC cells are images,
+so it holds few pairs of solved records), ``data/v2/table51.csv`` (``production-v2``) and
+``data/v1/table51.csv`` (``production-v1``)): the
 pairs found, the median, 95th percentile and largest |fem_drag(a) / fem_drag(b) - 1| (median
 over the pairs with |fem_drag| > 1e-4, away from the near-stagnant corners), and the
 transverse mismatch max(|Fx(a) - Fz(b)|, |Fz(a) - Fx(b)|) / |F(a)|, largest and how many above
@@ -32,7 +33,7 @@ import numpy as np
 from dragnet.dataset import map_force, swap_pairs
 
 ROOT = Path(__file__).resolve().parents[1]
-DEFAULT = ["data/table51.csv", "data/v1/table51.csv"]
+DEFAULT = ["data/table51.csv", "data/v2/table51.csv", "data/v1/table51.csv"]
 
 
 def rows_of(source: Path) -> list[dict]:
