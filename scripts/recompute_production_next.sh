@@ -1,7 +1,7 @@
 #!/bin/sh
 # Recompute the SC and BCC cases of the three datasets at the `production` mesh setting (named
 # `production-next` while this ran; the former `production` is `production-v2`)
-# (FCC is meshed as at `production`: its records stand). Resumable: every sweep skips the
+# (FCC is meshed as at `production-v2`: its records stand). Resumable: every sweep skips the
 # cases already recorded, so rerun this script until `--status` reports all of them done
 # (a failed case stays failed on a rerun: pass --retry-failed to solve it again).
 #   scripts/recompute_production_next.sh                  # solve (2 workers; WORKERS=1 for one)

@@ -13,7 +13,8 @@ GRID = {c.case_id: c for c in grid_cases("all", clearance=2e-5)}
 
 
 def _assert_name_denotes(name, mesh_params, packing):
-    # (per packing: "production" refined FCC only on 2026-12-17, SC and BCC records stand)
+    # (per packing: "production-v2" refined FCC only on 2026-12-17, its SC and BCC records
+    # stood; "production" refined SC and BCC only, FCC records of production-v2 stand)
     from dragnet.dataset._sweep import _name_of
     from dragnet.unitcells import RESOLUTIONS
 
@@ -116,14 +117,20 @@ def test_selection_set_is_off_grid_from_its_own_seeds_and_apart_from_the_holdout
     assert ids <= want and not ids & set(GRID) and not ids & holdout
 
 
-_N51 = len(_rows("table51.csv")) if (DATA / "table51.csv").is_file() else 0
-_NHO = len(_rows("random_holdout.csv")) if (DATA / "random_holdout.csv").is_file() else 0
+def _n_rows(name):
+    return len(_rows(name)) if (DATA / name).is_file() else 0
 
 
-def test_datasets_are_complete():
-    # every valid Table 5.1 case of the three packings, and the 300-case hold-out
-    assert _N51 == len(GRID), f"table51.csv holds {_N51} of the {len(GRID)} valid grid cases"
-    assert _NHO >= 300, f"random_holdout.csv holds {_NHO} cases, fewer than 300"
+@pytest.mark.parametrize("version", ["", "v2/"])
+def test_datasets_are_complete(version):
+    # every valid Table 5.1 case of the three packings, the 300-case hold-out and the
+    # 150-case selection set, at production and at production-v2
+    n51, nho, nsel = (
+        _n_rows(f"{version}{n}.csv") for n in ("table51", "random_holdout", "random_select")
+    )
+    assert n51 == len(GRID), f"{version}table51.csv holds {n51} of the {len(GRID)} grid cases"
+    assert nho >= 300, f"{version}random_holdout.csv holds {nho} cases, fewer than 300"
+    assert nsel >= 150, f"{version}random_select.csv holds {nsel} cases, fewer than 150"
 
 
 @pytest.mark.fem

@@ -408,9 +408,9 @@ def test_relabel_names_records_after_their_own_mesh_settings(tmp_path):
 
     v1 = dataclasses.asdict(RESOLUTIONS["production-v1"])
     v1_old = {k: v for k, v in v1.items() if k not in ("algorithm2d", "packing_scale")}
-    v2 = dataclasses.asdict(RESOLUTIONS["production"])
+    prod = dataclasses.asdict(RESOLUTIONS["production"])
     old, new = tmp_path / "old", tmp_path / "new"
-    for out, name, mp in ((old, "production", v1_old), (new, "accurate", v2)):
+    for out, name, mp in ((old, "production", v1_old), (new, "accurate", prod)):
         for i in range(3):
             write_record(out / "records", _fake_ok_record(f"X-{i}", name, mp))
         man = {"resolution": name, "clearance": CLEARANCE, "mode": "cell", "stokes": {}}
