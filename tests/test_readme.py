@@ -30,3 +30,12 @@ def test_readme_python_example(i, tmp_path):
     )
     assert out.returncode == 0, BLOCKS[i] + "\n" + out.stderr[-3000:]
     assert out.stdout.strip(), "the example printed nothing"
+
+
+def test_no_figure_is_left_to_be_determined():
+    # a figure written before it could be measured carries a "⟨TBD: source⟩" marker until the
+    # measurement replaces it
+    for doc in ("README.md", "data/README.md", "CHANGELOG.md"):
+        text = (ROOT / doc).read_text()
+        left = [line.strip()[:80] for line in text.splitlines() if "⟨TBD" in line]
+        assert not left, f"{doc}: {left}"
