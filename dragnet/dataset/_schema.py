@@ -155,7 +155,8 @@ _COLUMNS = (
         "resolution",
         "str",
         "",
-        "named mesh resolution (coarse, production, fine, fast, production-v1; custom otherwise)",
+        "named mesh resolution (coarse, production, fine, fast, production-v2, production-v1; "
+        "custom otherwise)",
     ),
     Column(
         "mirror",
