@@ -1,4 +1,4 @@
-"""Mirror planes against the whole cell: the same production cases solved both ways.
+"""Mirror planes against the whole cell: the same dataset cases solved both ways.
 
     OMP_NUM_THREADS=1 .venv/bin/python benchmarks/compare_mirror.py [--per-packing 20]
         [--whole data/sweeps/table51-v2] [--out data/sweeps/mirror-check] [--workers 1]
@@ -10,8 +10,9 @@ folder ``--whole`` that were solved on the whole cell and have a mirror plane
 is missing) and prints, per packing, ``fem_drag(mirror) / fem_drag(whole) − 1`` (median, 5–95 %,
 max) with the cells and wall time of both. The figures say whether a dataset may mix records
 solved either way (``Sweep(symmetry=True)``): the difference must stay well inside the
-discretisation error of ``production`` (median 0.32 %, worst 1.04 %:
-``benchmarks/results/convergence-production-current.md``).
+discretisation error of the records' resolution (``production-v2``: median 0.32 %, worst
+1.04 %, ``benchmarks/results/convergence-production-current.md``; ``production``: median
+0.15 %, worst 0.56 %, ``benchmarks/results/convergence-production-next-current.md``).
 """
 
 from __future__ import annotations

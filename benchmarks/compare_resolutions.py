@@ -106,7 +106,14 @@ def main(argv=None) -> int:
         )
     print(
         "# ratio r = fem_drag(new) / fem_drag(old) - 1 over the cases in both; done = matched/old"
+        " (solved records only: images of solved records, reflected_from, are left out)"
     )
+    for r in rows:
+        if r["n_matched"] and r["ratio_absmax"] == 0:
+            print(
+                f"# {Path(r['new']).name} {r['packing']}: same drags as the old CSV"
+                " (records copied, not recomputed)"
+            )
     return 0
 
 

@@ -4,9 +4,10 @@ The convergence study (``convergence_study.py``) refines the whole size field at
 error of the skeleton's resolution and one of the small sphere's can cancel between levels
 (its SC and BCC cases report observed orders of 6-13, clamped to 6). This study refines only
 ``h_large``, the element size on the large spheres (``MeshParams.packing_h_large`` of the
-packing × ``--factors``), with every other setting at ``production``, on the SC and BCC cases
-of that study. Per case and factor it prints the small-sphere drag (variational, / ΔP·L²), its
-change from the production drag, the surface-integral balance error, the permeability, dofs
+packing × ``--factors``), with every other setting at ``production-v2`` (named
+``production`` when this study ran), on the SC and BCC cases of that study. Per case and
+factor it prints the small-sphere drag (variational, / ΔP·L²), its
+change from the ``production-v2`` drag, the surface-integral balance error, the permeability, dofs
 and wall time; then the observed order in ``h_large`` of the three finest factors, the
 extrapolated drag and the error of each factor against it (the skeleton part of the
 discretisation error, which the convergence study's estimate misses) where the sequence
@@ -112,7 +113,7 @@ def solve_one(name: str, packing: str, d: float, pos, factor: float) -> dict:
 
 
 def _load(path: Path) -> list[dict]:
-    """Rows of ``path`` computed at the current production settings (their ``base``)."""
+    """Rows of ``path`` computed at the ``production-v2`` settings (their ``base``)."""
     if not path.exists():
         return []
     base = _base_key()
@@ -189,7 +190,7 @@ def report(rows: list[dict], header: list[str]) -> list[str]:
         e = [t[1] for t in summary]
         rough = [t[0] for t in summary if not t[2]]
         lines.append(
-            "skeleton part of the production drag's error (extrapolated, or the change to the "
+            "skeleton part of the production-v2 drag's error (extrapolated, or the change to the "
             f"finest level where no order is usable): median {100 * statistics.median(e):.2f} %, "
             f"worst {100 * max(e):.2f} % ({max(summary, key=lambda t: t[1])[0]}) over "
             f"{len(e)} cases"
@@ -253,7 +254,7 @@ def main(argv=None) -> int:
     header = [
         "# OMP_NUM_THREADS=1 .venv/bin/python benchmarks/skeleton_resolution.py "
         + " ".join(shlex.quote(a) for a in (sys.argv[1:] if argv is None else argv)),
-        f"# {datetime.date.today()}, {platform.platform()}; production settings with h_large "
+        f"# {datetime.date.today()}, {platform.platform()}; production-v2 settings with h_large "
         "× factor on the case's packing; drag = small-sphere drag / (ΔP L²), variational",
     ]
     lines = report(rows, header)
