@@ -1,6 +1,7 @@
 #!/bin/sh
-# Recompute the SC and BCC cases of the three datasets at the `production-next` mesh setting
-# (FCC is meshed as at `production`: its records stand). Resumable: every sweep skips the
+# Recompute the SC and BCC cases of the three datasets at the `production` mesh setting (named
+# `production-next` while this ran; the former `production` is `production-v2`)
+# (FCC is meshed as at `production-v2`: its records stand). Resumable: every sweep skips the
 # cases already recorded, so rerun this script until `--status` reports all of them done
 # (a failed case stays failed on a rerun: pass --retry-failed to solve it again).
 #   scripts/recompute_production_next.sh                  # solve (2 workers; WORKERS=1 for one)
@@ -20,7 +21,12 @@ extra="$*"
 # record's solver description ("blr 1e-09") and residual say which was used
 # (the caller's PETSC_OPTIONS come last, so they win)
 export PETSC_OPTIONS="-dragnet_direct_mat_mumps_icntl_35 2 -dragnet_direct_mat_mumps_cntl_7 1e-9 ${PETSC_OPTIONS:-}"
-G=".venv/bin/dragnet generate --clearance 2e-5 --resolution production-next --workers ${WORKERS:-2}"
+# records written while `production-next` named these settings: relabel them first, or the
+# sweeps refuse a folder whose records name another resolution (does nothing once done)
+for d in data/sweeps/table51-v3 data/sweeps/random_holdout-v3 data/sweeps/random_select-v3; do
+    if [ -d "$d" ]; then .venv/bin/python scripts/relabel_resolutions.py "$d" > /dev/null || exit 2; fi
+done
+G=".venv/bin/dragnet generate --clearance 2e-5 --resolution production --workers ${WORKERS:-2}"
 # shellcheck disable=SC2086
 rc=0
 run() {
