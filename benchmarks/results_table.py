@@ -4,7 +4,8 @@
         [--holdout data/random_holdout.csv] [--model FILE.npz]
 
 Prints Markdown: data coverage, then MSE / RMSE / R² and the median relative error on the
-model's test split and on the random hold-out set, with the study's values (SPEC §4).
+model's test split and on the random hold-out set, with the study's values (SPEC §4), then
+the network's median relative error per d/D band on both.
 """
 
 from __future__ import annotations
@@ -93,19 +94,22 @@ def main(argv=None) -> int:
                 f"| {name} {k} ({sk.n}) | network | {m.mse:.3g} | {m.rmse:.3g} | {m.r2:.4f} | "
                 f"{rel:.1%} | |"
             )
-    print()
-    print("Network: median relative error per d/D band on the test split:")
-    print()
-    print("| d/D band | n | network | CGM-S | CGM-V |")
-    print("|---|---|---|---|---|")
-    s = ev.sets["test"]
-    for i, b in enumerate(s.bands["network"]):
-        if b.n:
-            c, v = s.bands["cgm_s"][i], s.bands["cgm_v"][i]
-            print(
-                f"| [{b.lo:g}, {b.hi:g}) | {b.n} | {b.median:.1%} | {c.median:.1%} | "
-                f"{v.median:.1%} |"
-            )
+    for name, what in (("test", "the test split"), ("hold-out", "the hold-out set (off the grid)")):
+        if name not in ev.sets:
+            continue
+        print()
+        print(f"Network: median relative error per d/D band on {what}:")
+        print()
+        print("| d/D band | n | network | CGM-S | CGM-V |")
+        print("|---|---|---|---|---|")
+        s = ev.sets[name]
+        for i, b in enumerate(s.bands["network"]):
+            if b.n:
+                c, v = s.bands["cgm_s"][i], s.bands["cgm_v"][i]
+                print(
+                    f"| [{b.lo:g}, {b.hi:g}) | {b.n} | {b.median:.1%} | {c.median:.1%} | "
+                    f"{v.median:.1%} |"
+                )
     return 0
 
 
