@@ -109,10 +109,11 @@ def main(argv=None) -> int:
         " (solved records only: images of solved records, reflected_from, are left out)"
     )
     for r in rows:
-        if r["n_matched"] and r["ratio_absmax"] == 0:
+        # the CSVs round the values (~1e-13): a copied record is not bit-identical to its row
+        if r["n_matched"] and r["ratio_absmax"] < 1e-9:
             print(
-                f"# {Path(r['new']).name} {r['packing']}: same drags as the old CSV"
-                " (records copied, not recomputed)"
+                f"# {Path(r['new']).name} {r['packing']}: the old CSV's drags (|r| <= "
+                f"{r['ratio_absmax']:.0e}: records copied, not recomputed)"
             )
     return 0
 
