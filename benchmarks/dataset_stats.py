@@ -90,7 +90,8 @@ def main(argv=None) -> int:
         rows = rows_of(src)
         packs = sorted({r["packing"] for r in rows}, key=("SC", "BCC", "FCC").index)
         # names relative to the repository, so that the results file reads the same anywhere
-        name = src.resolve().relative_to(ROOT) if src.resolve().is_relative_to(ROOT) else src
+        full = src.resolve()
+        name = full.relative_to(ROOT) if full.is_relative_to(ROOT) else src
         out[str(name)] = {p: stats([r for r in rows if r["packing"] == p]) for p in packs}
     if args.json:
         print(json.dumps(out, indent=1))

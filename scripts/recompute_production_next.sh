@@ -23,9 +23,9 @@ extra="$*"
 export PETSC_OPTIONS="-dragnet_direct_mat_mumps_icntl_35 2 -dragnet_direct_mat_mumps_cntl_7 1e-9 ${PETSC_OPTIONS:-}"
 # records written while `production-next` named these settings: relabel them first, or the
 # sweeps refuse a folder whose records name another resolution (does nothing once done)
-for d in data/sweeps/table51-v3 data/sweeps/random_holdout-v3 data/sweeps/random_select-v3; do
-    if [ -d "$d" ]; then .venv/bin/python scripts/relabel_resolutions.py "$d" > /dev/null || exit 2; fi
-done
+v3=$(ls -d data/sweeps/table51-v3 data/sweeps/random_holdout-v3 data/sweeps/random_select-v3 2>/dev/null)
+# shellcheck disable=SC2086
+if [ -n "$v3" ]; then .venv/bin/python scripts/relabel_resolutions.py $v3 > /dev/null || exit 2; fi
 G=".venv/bin/dragnet generate --clearance 2e-5 --resolution production --workers ${WORKERS:-2}"
 # shellcheck disable=SC2086
 rc=0

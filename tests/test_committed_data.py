@@ -182,8 +182,11 @@ def test_the_mesh_of_a_committed_record_is_reproduced(folder, case_id):
     assert fluid / rec["L"] ** 3 == pytest.approx(rec["porosity_mesh"], rel=5e-5)
 
 
-@pytest.mark.parametrize(("version", "name"), [("v2", "production-v2"), ("v3", "production")])
-def test_the_recomputed_records_use_one_named_setting(version, name):
+@pytest.mark.parametrize(
+    ("version", "name", "surface_limit"),
+    [("v2", "production-v2", None), ("v3", "production", 0.005)],
+)
+def test_the_recomputed_records_use_one_named_setting(version, name, surface_limit):
     # the recomputes (data/sweeps/*-v2 at the former production settings, consolidated into
     # data/v2/*.csv; *-v3 at the current ones, into data/*.csv): every record ok, at the one
     # setting its name denotes, with variational forces balanced to solver precision; at
@@ -201,8 +204,8 @@ def test_the_recomputed_records_use_one_named_setting(version, name):
             assert rec["resolution"] == name, cid
             assert rec["balance_error_variational"] < 1e-4, cid
             _assert_name_denotes(name, rec["mesh_params"], rec["packing"])
-            if name == "production":
-                assert rec["balance_error"] <= 0.005, (cid, rec["balance_error"])
+            if surface_limit is not None:
+                assert rec["balance_error"] <= surface_limit, (cid, rec["balance_error"])
 
 
 def test_reflected_records_are_the_mirror_images_of_solved_records_of_their_folder():
