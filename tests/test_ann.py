@@ -566,7 +566,9 @@ def test_cli_train_and_evaluate(tmp_path):
     summary = json.loads(r.stdout)
     assert summary["data"]["n_rows_used"] == 120 and summary["data"]["n_rows_skipped"] == 1
     assert sum(summary["split"][k]["n"] for k in ("train", "val", "test")) == 120
-    assert r.stderr.count("epoch ") == summary["training"]["epochs"] + 1  # epochs 0..n
+    epochs = [ln for ln in r.stderr.splitlines() if ln.startswith("epoch ")]
+    assert len(epochs) == summary["training"]["epochs"] + 1  # epochs 0..n
+    assert "epoch MSEs in units of the transformed target, log(F/(dP L^2))" in r.stderr
     m = load_model(model)
     assert m.metadata["data"]["sha256"] and len(m.case_ids) == 120
     r = _dragnet(
@@ -739,3 +741,22 @@ def test_evaluation_refuses_a_dataset_of_another_cell_side(tmp_path):
     # its offsets are lengths in a 2 cm cell: the model (1 cm) would read them at twice the scale
     with pytest.raises(ValueError, match="L = 0.02 m, but the model's offsets refer to L = 0.01"):
         evaluate_model(m, data)
+
+
+@pytest.mark.parametrize(
+    ("edit", "match"),
+    [
+        (lambda r: r[:5], r"line 3 has 5 fields, the header 12"),
+        (lambda r: [*r, "9"], r"line 3 has 13 fields, the header 12"),
+        (lambda r: [*r[:2], "abc", *r[3:]], r"line 3: cgm_v='abc' is not a finite number"),
+        (lambda r: [*r[:9], "inf", *r[10:]], r"line 3: fem_drag='inf' is not a finite number"),
+    ],
+)
+def test_a_malformed_ok_row_is_refused_with_its_line(tmp_path, edit, match):
+    # a failed solve keeps its row (skipped); a row marked ok must be whole and numeric
+    path = _write_csv(tmp_path / "d.csv", 5, 1)
+    lines = path.read_text().splitlines()
+    lines[2] = ",".join(edit(lines[2].split(",")))
+    path.write_text("\n".join(lines) + "\n")
+    with pytest.raises(ValueError, match=match):
+        read_training_csv(path)

@@ -160,9 +160,11 @@ def test_the_mesh_of_a_committed_record_is_reproduced(folder, case_id):
     rec = json.loads(path.read_text())
     import gmsh
 
-    made_with = json.loads(rec["versions"])["gmsh"]
-    if gmsh.__version__ != made_with:  # another gmsh meshes differently (Debian 13: 4.13)
-        pytest.skip(f"record meshed with gmsh {made_with}, this is gmsh {gmsh.__version__}")
+    # Another gmsh (Debian 13: 4.13) meshes the same setting differently: there the check
+    # is looser, still far tighter than a changed setting moves (h_large x 0.5 on SC, the
+    # last change, took the SC record from 45,560 to 103,468 cells)
+    same_gmsh = gmsh.__version__ == json.loads(rec["versions"])["gmsh"]
+    rel_cells, rel_volume = (5e-3, 5e-5) if same_gmsh else (0.1, 5e-4)
     _assert_name_denotes(rec["resolution"], rec["mesh_params"], rec["packing"])
     case = GridCase(case_id, rec["packing"], rec["d"], rec["x"], rec["y"], rec["z"])
     # a record solved on the part its mirror planes leave (record version 2) was meshed so
@@ -176,10 +178,10 @@ def test_the_mesh_of_a_committed_record_is_reproduced(folder, case_id):
     # 2026-12-18 (Xeon @ 2.00GHz with AVX-512) that record was exact again, while the
     # production BCC record below gave 16914 cells instead of 16963 (volume -1.3e-5, drag
     # +0.06 %). The check is for a changed setting or size field, which moves more.
-    assert cm.stats.n_cells == pytest.approx(rec["n_cells"], rel=5e-3)
+    assert cm.stats.n_cells == pytest.approx(rec["n_cells"], rel=rel_cells)
     # (the reduced mesh holds 1/2 or 1/4 of the fluid; the record, the whole cell's)
     fluid = cm.stats.fluid_volume * 2 ** sum(mirror)
-    assert fluid / rec["L"] ** 3 == pytest.approx(rec["porosity_mesh"], rel=5e-5)
+    assert fluid / rec["L"] ** 3 == pytest.approx(rec["porosity_mesh"], rel=rel_volume)
 
 
 @pytest.mark.parametrize(
@@ -248,10 +250,14 @@ _ERR_MEDIAN, _ERR_WORST = 0.0032, 0.0104
 
 
 #: Floor [ΔP L²] on the transverse mismatch per map: it holds two solves' errors (twice one's
-#: on a cell that is its own image, where the exact value is 0); the largest needed on the
-#: committed grid: xz 9.8e-7, y 3.3e-6 (SC cells on y = L/2 by the contacts, drags 1e-5 to
-#: 5e-5 ΔP L², Fx 4-11 % of |F|), xz+y 1.4e-6
+#: on a cell that is its own image, where the exact value is 0). Transverse forces have no
+#: error estimate, so this is an empirical noise floor, set at ~2x the largest mismatch on
+#: the committed grid: xz 9.8e-7, y 3.3e-6 (SC cells on y = L/2 by the contacts, drags 1e-5
+#: to 5e-5 ΔP L², Fx 4-11 % of |F|), xz+y 1.4e-6. The test below shows that it still
+#: rejects a wrong map.
 _TRANSVERSE_FLOOR = {"xz": 2e-6, "y": 5e-6, "xz+y": 3e-6}
+#: A wrong map per transform (no swap, no sign change, swap without the sign change)
+_WRONG_MAP = {"xz": lambda f: f, "y": lambda f: f, "xz+y": lambda f: (f[2], f[1], f[0])}
 
 
 @pytest.mark.parametrize("transform", ["xz", "y", "xz+y"])
@@ -284,6 +290,16 @@ def test_cells_related_by_a_symmetry_feel_the_same_forces(transform):
     # carry an absolute error of that order: a floor of 1e-6 ΔP L² on the drags, and
     # _TRANSVERSE_FLOOR on the transverse mismatch
     floor, floor_t = 1e-6, _TRANSVERSE_FLOOR[transform]
+
+    def transverse_ok(a, b, mapping):
+        size = math.hypot(a["fem_fx"], a["fem_fy"], a["fem_fz"])
+        fx, _, fz = mapping((a["fem_fx"], a["fem_fy"], a["fem_fz"]))
+        mismatch = max(abs(b["fem_fx"] - fx), abs(b["fem_fz"] - fz))
+        return mismatch <= 0.05 * size + floor_t * a["dp"] * a["L"] ** 2
+
+    # the bound discriminates: a wrong sign or swap breaks it on many pairs (here 58-75 %)
+    wrong = sum(not transverse_ok(a, b, _WRONG_MAP[transform]) for a, b in two)
+    assert wrong >= len(two) / 3, f"a wrong {transform} map fails only {wrong} of {len(two)}"
     for a, b in pairs:
         da, db = a["fem_drag"], b["fem_drag"]
         assert abs(da - db) <= 2 * _ERR_WORST * max(abs(da), abs(db)) + floor, (

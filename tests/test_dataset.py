@@ -622,7 +622,8 @@ def test_status_counts_every_record_state_without_solving(tmp_path):
     from dragnet.unitcells import MeshParams
 
     mp = MeshParams(scale=1.7)
-    cases = [_case("FCC", 1e-3, 0.005, 0.005, 0.001 * k) for k in range(1, 9)]
+    # valid placements (the CLI refuses others): along z through the octahedral hole
+    cases = [_case("FCC", 1e-3, 0.005, 0.005, round(0.004 + 0.0002 * k, 7)) for k in range(1, 9)]
     out = tmp_path / "s"
     settings = dict(clearance=CLEARANCE, mode="cell")
 

@@ -494,19 +494,24 @@ def test_concurrent_calls_and_released_scratch_memory_give_the_same_sums(monkeyp
     ref = _ckernel.box_sums(lib, x, r, large, idx, half, 1)
     li = np.flatnonzero(large)
     near = _ckernel.nearest_large(lib, x, r, li, idx, 1e-12, 1)
-    out = {}
+    out, errors = {}, []
 
     def work(k):
-        out[k] = (
-            _ckernel.box_sums(lib, x, r, large, idx, half, 1),
-            _ckernel.nearest_large(lib, x, r, li, idx, 1e-12, 1),
-        )
+        try:
+            out[k] = (
+                _ckernel.box_sums(lib, x, r, large, idx, half, 1),
+                _ckernel.nearest_large(lib, x, r, li, idx, 1e-12, 1),
+            )
+        except Exception as e:  # pragma: no cover - reported below
+            errors.append(e)
 
     ts = [threading.Thread(target=work, args=(k,)) for k in range(4)]
     for t in ts:
         t.start()
     for t in ts:
         t.join()
+    # a thread's exception is only a warning to pytest: every thread must have delivered
+    assert not errors and sorted(out) == [0, 1, 2, 3]
     for a, b in out.values():
         np.testing.assert_array_equal(a, ref)
         np.testing.assert_array_equal(b, near)

@@ -8,8 +8,6 @@ import pytest
 
 from dragnet.unitcells import FACES, MeshParams, UnitCell
 
-pytestmark = pytest.mark.fem
-
 L = 0.01
 #: the demo's cells: one small sphere per packing
 CASES = {
@@ -56,6 +54,7 @@ def _ds(cm):
     return ufl.Measure("ds", domain=cm.mesh, subdomain_data=cm.facet_tags)
 
 
+@pytest.mark.fem
 def test_fluid_volume_matches_analytic_porosity(cm):
     import ufl
 
@@ -68,6 +67,7 @@ def test_fluid_volume_matches_analytic_porosity(cm):
     assert cm.stats.geometric_volume == pytest.approx(ref, rel=1e-6)
 
 
+@pytest.mark.fem
 def test_sphere_areas_match_analytic(cm):
     assert cm.stats.order == 2 and cm.mesh.geometry.cmap.degree == 2
     cell, ds = cm.cell, _ds(cm)
@@ -77,6 +77,7 @@ def test_sphere_areas_match_analytic(cm):
         assert area == pytest.approx(ref, rel=5e-3), name
 
 
+@pytest.mark.fem
 def test_physical_groups_cover_the_boundary_once(cm):
     from dolfinx.mesh import exterior_facet_indices
 
@@ -102,6 +103,7 @@ def test_physical_groups_cover_the_boundary_once(cm):
     assert np.all(cm.cell_tags.values == cm.tags.fluid)
 
 
+@pytest.mark.fem
 @pytest.mark.parametrize("face", ["inlet", "outlet"])
 def test_inlet_outlet_areas(cm, face):
     cell = cm.cell
@@ -110,6 +112,7 @@ def test_inlet_outlet_areas(cm, face):
     assert area == pytest.approx(ref, rel=5e-3)
 
 
+@pytest.mark.fem
 def test_lateral_faces_are_periodic_images(cm):
     # x0/x1 and z0/z1 carry the same sections (the skeleton is periodic); equal areas
     ds = _ds(cm)
@@ -119,6 +122,7 @@ def test_lateral_faces_are_periodic_images(cm):
     assert all(0 < v < L**2 for v in a.values())
 
 
+@pytest.mark.fem
 def test_write_xdmf_and_msh(meshes, tmp_path):
     from dolfinx.io import XDMFFile
 
@@ -181,6 +185,7 @@ def test_mesh_params_take_numpy_numbers():
     assert type(mp.order) is int and type(mp.h_bulk) is float
 
 
+@pytest.mark.fem
 def test_fast_resolution_meshes_the_cell_with_fewer_cells_and_the_right_volume():
     from dragnet.unitcells import RESOLUTIONS, mesh_cell
 
@@ -195,6 +200,7 @@ def test_fast_resolution_meshes_the_cell_with_fewer_cells_and_the_right_volume()
         assert cm.stats.quality_min > 0
 
 
+@pytest.mark.fem
 @pytest.mark.parametrize("order", [1, 2])
 def test_jacobian_determinants_match_gmsh(order):
     # the inverted-cell check and MeshStats.fluid_volume use a numpy evaluation of det J;
@@ -273,6 +279,7 @@ def test_for_packing_folds_the_per_packing_factors():
     assert MeshParams(packing_h_large=(("FCC", 0.5),)).for_packing("SC") == MeshParams()
 
 
+@pytest.mark.fem
 def test_packing_h_large_refines_the_large_spheres_of_its_packing_only():
     from dragnet.unitcells import mesh_cell
 
@@ -288,6 +295,7 @@ def test_packing_h_large_refines_the_large_spheres_of_its_packing_only():
     assert other.stats.n_cells == plain.stats.n_cells
 
 
+@pytest.mark.fem
 def test_packing_scale_refines_the_mesh_of_its_packing_only():
     from dragnet.unitcells import mesh_cell
 

@@ -17,8 +17,6 @@ from dragnet.stokes import (
 )
 from dragnet.unitcells import MeshParams, UnitCell, mesh_cell
 
-pytestmark = pytest.mark.fem
-
 L = 0.01
 COARSE = MeshParams(scale=1.6)
 CASES = {
@@ -44,6 +42,7 @@ def coarse_results():
     return out
 
 
+@pytest.mark.fem
 def test_hasimoto_sangani_acrivos_cell_mode():
     c = 0.1
     a = (c * 3 / (32 * math.pi)) ** (1 / 3) * L  # 8 spheres of radius a in the cell
@@ -54,9 +53,11 @@ def test_hasimoto_sangani_acrivos_cell_mode():
     # every sphere carries an eighth of ΔP·L² in the symmetric array
     for f in res.forces:
         assert f.F[1] == pytest.approx(res.total_force / 8, rel=2e-3)
-    assert res.permeability == pytest.approx(2 * a**2 / (9 * c * K), rel=1e-12)
+    # the array's permeability from Hasimoto's drag: N·6πμaU·K = ΔP/L with N = 3c/(4πa³)
+    assert res.permeability == pytest.approx(2 * a**2 / (9 * c * hasimoto_K(c)), rel=0.01)
 
 
+@pytest.mark.fem
 def test_hasimoto_sangani_acrivos_on_a_quarter_of_the_cell():
     # the skeleton is symmetric in x = L/2 and z = L/2: a quarter of the cell, the same drag
     c = 0.1
@@ -74,6 +75,7 @@ def test_hasimoto_sangani_acrivos_on_a_quarter_of_the_cell():
     assert res.balance_error_variational < 1e-12
 
 
+@pytest.mark.fem
 @pytest.mark.parametrize("packing", list(CASES))
 def test_mirror_planes_halve_the_cell_and_give_its_forces(coarse_results, packing):
     cm, full = coarse_results[packing]
@@ -110,6 +112,7 @@ def test_mirror_planes_halve_the_cell_and_give_its_forces(coarse_results, packin
     assert hi.balance_error_variational == pytest.approx(res.balance_error_variational, abs=1e-8)
 
 
+@pytest.mark.fem
 def test_the_z_plane_alone():
     # BCC, small sphere on z = L/2 only: half the cell in z, against the whole cell
     cell = UnitCell.from_params("BCC", d=1e-3, center=(0.001, 0.001, 0.005))
@@ -156,6 +159,7 @@ def test_mirror_planes_need_a_symmetric_cell():
             assert 4 * quarter == pytest.approx(whole, rel=1e-12)
 
 
+@pytest.mark.fem
 @pytest.mark.parametrize("packing", list(CASES))
 def test_variational_forces_balance_to_solver_tolerance(coarse_results, packing):
     _, res = coarse_results[packing]
@@ -167,6 +171,7 @@ def test_variational_forces_balance_to_solver_tolerance(coarse_results, packing)
     assert res.balance_error < 0.05
 
 
+@pytest.mark.fem
 @pytest.mark.slow
 @pytest.mark.parametrize("packing", ["SC", "BCC", "FCC"])
 def test_surface_integral_balances_within_half_a_percent_at_production(packing):
@@ -179,6 +184,7 @@ def test_surface_integral_balances_within_half_a_percent_at_production(packing):
     assert res.balance_error_variational < 1e-7
 
 
+@pytest.mark.fem
 @pytest.mark.parametrize("packing", ["SC", "BCC"])
 def test_forces_linear_in_pressure_drop(coarse_results, packing):
     cm, ref = coarse_results[packing]
@@ -188,6 +194,7 @@ def test_forces_linear_in_pressure_drop(coarse_results, packing):
     assert res.flux == pytest.approx(3 * ref.flux, rel=1e-9)
 
 
+@pytest.mark.fem
 def test_outlet_pressure_moves_neither_whole_spheres_nor_the_balance(coarse_results):
     # FCC: spheres cut by the inlet and outlet planes (open pieces) and by the lateral faces
     cm, ref = coarse_results["FCC"]
@@ -201,6 +208,7 @@ def test_outlet_pressure_moves_neither_whole_spheres_nor_the_balance(coarse_resu
     assert res.balance_error == pytest.approx(ref.balance_error, abs=1e-8)
 
 
+@pytest.mark.fem
 def test_the_cut_correction_splits_each_section_between_its_sides():
     # SC skeleton, touching: its eight spheres are alike (lattice symmetry), fused through
     # the inlet and outlet by necks and to each other at y = L/2. ΔP/2 × each neck section
@@ -238,6 +246,7 @@ def _y_mirror(name):
     return name
 
 
+@pytest.mark.fem
 @pytest.mark.parametrize("packing", ["SC", "BCC", "FCC"])
 def test_uniform_pressure_gives_zero_force(coarse_results, packing):
     cm, ref = coarse_results[packing]
@@ -255,6 +264,7 @@ def test_uniform_pressure_gives_zero_force(coarse_results, packing):
     assert abs(sum(f.F[1] for f in res.forces)) / p0 < 1e-6 * ref.total_force
 
 
+@pytest.mark.fem
 def test_small_sphere_on_mirror_planes_has_no_transverse_force(coarse_results):
     # SC small sphere at the cell centre: on the mirror planes x = L/2 and z = L/2
     _, res = coarse_results["SC"]
@@ -262,13 +272,18 @@ def test_small_sphere_on_mirror_planes_has_no_transverse_force(coarse_results):
     assert abs(F[0]) < 1e-2 * F[1] and abs(F[2]) < 1e-2 * F[1]
 
 
+@pytest.mark.fem
 def test_small_sphere_drag_between_cgm_bounds_sc_centre(coarse_results):
     # study (Fig. 5.6): at d/D = 0.2 the FEM drag lies near CGM-S, well above CGM-V
+    # (here CGM-V ~ 0.001, CGM-S ~ 0.005; production gives 0.92 CGM-S)
     _, res = coarse_results["SC"]
     f = UnitCell.from_params("SC", **CASES["SC"]).features()
-    assert f["cgm_v"] < res.small_drag_normalized < 1.5 * f["cgm_s"]
+    drag = res.small_drag_normalized
+    assert 3 * f["cgm_v"] < drag < f["cgm_s"]
+    assert drag == pytest.approx(f["cgm_s"], rel=0.15)
 
 
+@pytest.mark.fem
 def test_iterative_solver_reproduces_direct_forces_with_few_iterations(coarse_results):
     # GMRES + block upper-triangular preconditioner (benchmarks/bench_iterative.py): the same
     # forces as MUMPS, and iterations that barely grow with the mesh
@@ -286,12 +301,14 @@ def test_iterative_solver_reproduces_direct_forces_with_few_iterations(coarse_re
     assert res.solver.iterations < 1.5 * res_c.solver.iterations
 
 
+@pytest.mark.fem
 def test_iterative_solver_raises_when_it_does_not_converge(coarse_results):
     cm, _ = coarse_results["BCC"]
     with pytest.raises(RuntimeError, match="did not converge"):
         solve_mesh(cm, StokesParams(solver="iterative", max_it=5))
 
 
+@pytest.mark.fem
 def test_out_of_core_direct_solve_gives_the_in_core_forces(coarse_results, tmp_path, monkeypatch):
     import os
     import subprocess
@@ -339,6 +356,7 @@ def test_out_of_core_direct_solve_gives_the_in_core_forces(coarse_results, tmp_p
     assert os.environ["MUMPS_OOC_PREFIX"] == "mine-"
 
 
+@pytest.mark.fem
 @pytest.mark.parametrize("out_of_core_dofs", [0, 10**9])
 def test_direct_solver_options_reach_mumps_in_and_out_of_core(coarse_results, out_of_core_dofs):
     # -dragnet_direct_mat_mumps_icntl_23 1 caps MUMPS's working memory at 1 MB: the
@@ -358,6 +376,7 @@ def test_direct_solver_options_reach_mumps_in_and_out_of_core(coarse_results, ou
     assert res.solver.residual < 1e-12
 
 
+@pytest.mark.fem
 @pytest.mark.parametrize("out_of_core_dofs", [0, 10**9])
 def test_block_low_rank_factors_are_recorded_and_close(coarse_results, out_of_core_dofs):
     # MUMPS's block low-rank factorisation (icntl_35, tolerance cntl_7; the datasets' sweeps
@@ -521,6 +540,7 @@ def test_convergence_study_can_refine_the_skeleton_alone(monkeypatch):
         convergence_study(cell, base, refine="mesh")
 
 
+@pytest.mark.fem
 @pytest.mark.mpi
 def test_serial_and_two_ranks_agree(mpirun):
     # the CLI prints the JSON on rank 0 only; same gmsh mesh (built on rank 0), same direct solve
@@ -582,6 +602,7 @@ def _sc_array(c):
     return a, UnitCell.from_params("SC", skeleton_radius=a)
 
 
+@pytest.mark.fem
 def test_hasimoto_sangani_acrivos_periodic_mode_and_periodicity():
     c = 0.1
     a, cell = _sc_array(c)
@@ -611,6 +632,7 @@ def test_hasimoto_sangani_acrivos_periodic_mode_and_periodicity():
         assert n_checked > 100
 
 
+@pytest.mark.fem
 def test_cell_and_periodic_modes_agree_for_the_skeleton():
     # the mirror-plane cell is an exact model of the infinite array (SPEC §2)
     _, cell = _sc_array(0.2)

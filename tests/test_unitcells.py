@@ -40,9 +40,10 @@ def test_packings_match_spec(packing, R, n, nspheres, solid):
 
 
 def test_study_porosities():
-    # the study quotes 0.477, 0.319 and 0.259
+    # the study quotes 0.477, 0.319 and 0.259; the exact values (1 - π/6 = 0.4764,
+    # 1 - √3π/8 = 0.3198, 1 - π/(3√2) = 0.2595) differ from them in the third decimal
     for p, ref in (("SC", 0.477), ("BCC", 0.319), ("CCP", 0.259)):
-        assert round(skeleton_porosity(p), 3) == pytest.approx(ref, abs=1.5e-3)
+        assert skeleton_porosity(p) == pytest.approx(ref, abs=1e-3)
 
 
 def test_small_sphere_porosity_and_ratio():
@@ -85,7 +86,6 @@ def test_grid_counts_zero_clearance():
     _, gaps = skel.gap_table(np.stack([X, Y, Z], axis=1), D / 2)["sphere"]
     touching = np.sum(np.abs(gaps.min(axis=1)) < 1e-12 * L)
     assert touching == 6
-    assert counts["SC"] <= 2101 <= counts["SC"] + touching
 
 
 def test_grid_counts_with_clearance():

@@ -152,7 +152,9 @@ def test_drag_coupling_adapter(tmp_path):
     assert s["vb"][2] == pytest.approx(-9.81 * 1.5 / 2.5 * t, rel=1e-9)
     buoy = 1000 * 9.81 * 4 / 3 * math.pi * 1e-12
     assert s["permF_b"] == pytest.approx([1e-9, 0, buoy], rel=1e-12)
-    assert m_b > 0 and s["stats_calls"] == 4
+    # b's permanent force carries the 1 nN along x too (its mass is 2.5 m_a)
+    assert s["vb"][0] == pytest.approx(1e-9 / m_b * t, rel=1e-9)
+    assert s["stats_calls"] == 4
     assert s["read_axes"] == [0, 1, 2] and s["pos"][2] == [2, 0, 0]
     assert s["dyn_after"] == [0] and s["erased"] == [1] and s["last_forces_shape"] == [1, 3]
     # an erase plus an append keep the count; the adapter notices and forces the new body
@@ -207,6 +209,7 @@ def _check_suffusion(s, out, min_rows=5):
 
 
 @pytest.mark.yade
+@pytest.mark.fem  # the column's Darcy solve is dolfinx
 @needs_yade
 def test_suffusion_demo_cgm_s_conserves_mass(tmp_path):
     s, out = _suffusion(tmp_path, "cgm_s")
@@ -217,24 +220,12 @@ def test_suffusion_demo_cgm_s_conserves_mass(tmp_path):
     assert hg[-1] < hg[0]
 
 
-def _network_available():
-    try:
-        from dragnet.ann import load_model
-        from dragnet.dem_hook import predict_drag  # noqa: F401
-
-        load_model()
-    except Exception as err:  # noqa: BLE001 - any failure means: no usable network here
-        return f"the network law is not available yet: {type(err).__name__}: {err}"
-    return None
-
-
 @pytest.mark.yade
+@pytest.mark.fem
 @pytest.mark.slow
 @needs_yade
 def test_suffusion_demo_network_law(tmp_path):
-    reason = _network_available()
-    if reason:
-        pytest.skip(reason)
+    # the shipped model is part of the package: a missing or broken one fails here
     # predict_drag costs ~1 s per update here (3.5k fines, mirror images): update every 200
     s, out = _suffusion(tmp_path, "network", "--every", "200", duration="0.012")
     _check_suffusion(s, out, min_rows=2)

@@ -128,8 +128,10 @@ def read_training_csv(
 ) -> TrainingData:
     """Read the rows usable for training from a dataset CSV (:mod:`dragnet.dataset` schema).
 
-    Rows whose ``status`` is not ``ok`` or whose features or target are missing are skipped.
-    Raises ValueError for a missing column, an unreadable file or no usable row.
+    Rows whose ``status`` is not ``ok`` are skipped (failed solves keep their row). Raises
+    ValueError for a missing column, an unreadable file, no usable row, or an ``ok`` row
+    that is malformed: too few or too many fields, or a feature or target that is empty,
+    not a number or not finite (the message names the line, the column and the value).
     """
     path = Path(path)
     if not path.is_file():
@@ -151,18 +153,27 @@ def read_training_csv(
         raise ValueError(f"{path}: missing columns {', '.join(missing)}")
     X, y, ids, pack, cols, lengths = [], [], [], [], {c: [] for c in extra if c in header}, []
     skipped = 0
-    for row in rows:
+    for line, row in enumerate(rows, start=2):  # line 1 is the header
+        if None in row or None in row.values():  # DictReader's marks of a long/short row
+            n = sum(v is not None for k, v in row.items() if k is not None)
+            n += len(row.get(None) or ())
+            raise ValueError(f"{path}: line {line} has {n} fields, the header {len(header)}")
         if row.get("status") != "ok":
             skipped += 1
             continue
-        xs = [
-            _float(row[c]) if c in row else DERIVED[c][1](_float(row[DERIVED[c][0]]))
-            for c in features
-        ]
-        t = _float(row[target])
-        if not (all(math.isfinite(v) for v in xs) and math.isfinite(t)):
-            skipped += 1
-            continue
+
+        def value(col, row=row, line=line):
+            src = col if col in row else DERIVED[col][0]
+            v = _float(row[src])
+            if not math.isfinite(v):
+                raise ValueError(
+                    f"{path}: line {line}: {src}={row[src]!r} is not a finite number"
+                    " (a row with status ok needs every feature and the target)"
+                )
+            return v if col in row else DERIVED[col][1](v)
+
+        xs = [value(c) for c in features]
+        t = value(target)
         X.append(xs)
         y.append(t)
         ids.append(row["case_id"])

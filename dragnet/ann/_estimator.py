@@ -381,7 +381,7 @@ class DragNetRegressor(RegressorMixin, BaseEstimator):
             val_error=set_mse("val"),
             test_error=set_mse("test"),
             options=opts,
-            callback=self.callback,
+            callback=None if self.callback is None else _rescaled(self.callback, gain),
         )
         self.weights_ = unpack(result.x, sizes)
         hist = dict(result.history)
@@ -464,3 +464,14 @@ class DragNetRegressor(RegressorMixin, BaseEstimator):
         """Predicted target ``(N,)`` (exactly what the exported :class:`DragModel` gives)."""
         self._check_fitted()
         return self.model_.predict(self._inputs(X, fitting=False))
+
+
+def _rescaled(callback, gain):
+    """``callback`` seeing the epoch MSEs in transformed-target units, as ``history_`` does."""
+    from dataclasses import replace
+
+    def cb(rec):
+        g2 = gain**2
+        return callback(replace(rec, train=rec.train / g2, val=rec.val / g2, test=rec.test / g2))
+
+    return cb

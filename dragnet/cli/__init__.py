@@ -93,7 +93,7 @@ def main(argv: list[str] | None = None) -> int:
     except ValueError as err:
         if verbose > 1:
             log.exception("bad input")
-        msg = " ".join(str(err).split())  # one line, whatever the message
+        msg = _name_the_option(parser, args, " ".join(str(err).split()))  # one line
         print(f"dragnet {args.command}: error: {msg}", file=sys.stderr)
         return EXIT_USAGE
     except OSError as err:
@@ -101,8 +101,38 @@ def main(argv: list[str] | None = None) -> int:
         if verbose > 1:
             log.exception("file error")
         msg = " ".join(str(err).split())
+        if err.filename is not None:  # say which option gave the file
+            for dest, opt in _options(parser, args).items():
+                if str(getattr(args, dest, None)) == str(err.filename):
+                    msg = f"{opt}: {msg}"
+                    break
         print(f"dragnet {args.command}: error: {msg}", file=sys.stderr)
         return EXIT_IO
     except KeyboardInterrupt:
         print(f"dragnet {args.command}: interrupted", file=sys.stderr)
         return 130
+
+
+def _options(parser, args) -> dict:
+    """``dest -> --option`` of the command that ran (its long option strings)."""
+    for action in parser._actions:  # argparse keeps the subcommands in this one action
+        if isinstance(action, argparse._SubParsersAction):
+            sub = action.choices.get(args.command)
+            if sub is None:
+                break
+            return {
+                a.dest: max(a.option_strings, key=len)
+                for a in sub._actions
+                if a.option_strings and a.dest != "help"
+            }
+    return {}
+
+
+def _name_the_option(parser, args, msg: str) -> str:
+    """``mu=0.0 must be ...`` (a library parameter) as ``--mu=0.0 must be ...``."""
+    head, sep, rest = msg.partition("=")
+    if sep and head.isidentifier():
+        opt = _options(parser, args).get(head)
+        if opt is not None:
+            return f"{opt}={rest}"
+    return msg

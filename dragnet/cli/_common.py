@@ -44,6 +44,8 @@ class HelpFormatter(argparse.ArgumentDefaultsHelpFormatter):
     def _get_help_string(self, action):
         if action.default is None or action.default is False or action.default == []:
             return action.help
+        if "default" in (action.help or ""):  # the help says it already
+            return action.help
         return super()._get_help_string(action)
 
 

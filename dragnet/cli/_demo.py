@@ -40,6 +40,14 @@ DEMO = {
 }
 
 
+def _plain(rst: str) -> str:
+    """A docstring paragraph as plain text for --help (no reST roles or literals)."""
+    import re
+
+    text = re.sub(r":\w+:`~?([^`]+)`", r"\1()", rst.replace("\n", " "))
+    return text.replace("``", "'")
+
+
 def register(subparsers) -> argparse.ArgumentParser:
     """Add the ``demo`` subcommand."""
     p = add_command(
@@ -48,7 +56,7 @@ def register(subparsers) -> argparse.ArgumentParser:
         run,
         help="run the whole chain at small size: FEM cases -> dataset -> network -> "
         "predict_drag on an assembly",
-        description=__doc__.split("\n\n")[1].replace("\n", " "),
+        description=_plain(__doc__.split("\n\n")[1]),
     )
     p.add_argument(
         "--out", type=Path, default=Path("out/demo"), help="working folder (default: out/demo)"
@@ -125,7 +133,7 @@ def _generate(args, out: Path) -> dict:
         resolution=args.resolution,
         workers=args.workers,
         clearance=DEMO["clearance"],
-        progress=None if not args.json else False,
+        progress=None,  # a bar when stderr is a terminal (stdout stays pure JSON)
         stdout_to_stderr=True,
     )
     s = sweep.run()
@@ -223,8 +231,17 @@ def run(args: argparse.Namespace) -> int:
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     summary: dict = {"out": str(out), "timings_s": {}}
+
+    def stage(msg):  # progress on stderr, in --json mode too
+        if is_root():
+            print(f"dragnet demo: {msg}", file=sys.stderr, flush=True)
+
     with stdout_to_stderr(args.json):
         t0 = time.perf_counter()
+        stage(
+            f"[1/3] solving {3 * args.cases} FEM cases at {args.resolution} resolution "
+            f"({args.workers} worker(s); solved cases in {out / 'dataset'} are reused) ..."
+        )
         try:
             summary["dataset"] = _generate(args, out)
         except SweepLocked as e:
@@ -232,9 +249,11 @@ def run(args: argparse.Namespace) -> int:
             return 3  # as dragnet generate (EXIT_LOCKED)
         summary["timings_s"]["generate"] = time.perf_counter() - t0
         t0 = time.perf_counter()
+        stage(f"[2/3] training the 7-20-20-1 network on {summary['dataset']['csv']} ...")
         summary["training"], model, ev = _train(args, out)
         summary["timings_s"]["train"] = time.perf_counter() - t0
         t0 = time.perf_counter()
+        stage("[3/3] predict_drag on a BCC assembly with the demo and the shipped networks ...")
         summary["predict_drag"], arrays = _predict(args, model)
         summary["timings_s"]["predict"] = time.perf_counter() - t0
         _figure(out / "demo.png", ev, arrays)

@@ -48,13 +48,14 @@ def write_figures(model, evaluation, folder: Path) -> list[str]:
     """PNG figures of an evaluation; returns their paths."""
     from dragnet.ann._figures import plot_band_errors, plot_parity, plot_training_curve
 
-    folder.mkdir(parents=True, exist_ok=True)
+    folder.mkdir(exist_ok=True)  # its parent must exist (checked by run)
     out = []
     for name, s in evaluation.sets.items():
         if name in ("train", "val"):
             continue
-        out.append(str(plot_parity(s, folder / f"parity_{name}.png")))
-        out.append(str(plot_band_errors(s, folder / f"band_errors_{name}.png")))
+        stem = "".join(c if c.isalnum() or c in "._-" else "-" for c in name)  # portable
+        out.append(str(plot_parity(s, folder / f"parity_{stem}.png")))
+        out.append(str(plot_band_errors(s, folder / f"band_errors_{stem}.png")))
     if model.history is not None and "epoch" in model.history:
         best = int(model.metadata.get("training", {}).get("best_epoch", -1))
         out.append(str(plot_training_curve(model.history, best, folder / "training_curve.png")))
@@ -74,6 +75,11 @@ def run(args: argparse.Namespace) -> int:
         raise ValueError(f"--model={str(args.model)!r}: no such file")
     if args.figures is not None and args.figures.exists() and not args.figures.is_dir():
         raise ValueError(f"--figures={str(args.figures)!r} exists and is not a directory")
+    if args.figures is not None and not args.figures.expanduser().resolve().parent.is_dir():
+        raise ValueError(
+            f"--figures={str(args.figures)!r}: directory "
+            f"{str(args.figures.expanduser().resolve().parent)!r} does not exist"
+        )
     try:
         model = load_model(args.model)
     except FileNotFoundError as err:

@@ -10,7 +10,7 @@ from pathlib import Path
 
 from dragnet.unitcells import RESOLUTIONS
 
-from ._common import add_command, print_json, stdout_to_stderr
+from ._common import add_command, is_root, print_json, stdout_to_stderr
 
 __all__ = ["register", "run"]
 
@@ -168,7 +168,24 @@ def _cases(args):
                 args.random, args.packing, seed=args.seed, clearance=args.clearance
             )
     elif args.cases:
+        from dragnet.unitcells import UnitCell
+
         cases = read_cases_csv(args.cases)
+        # say so now, not only as failed records after the run (the sweep records them so)
+        bad = []
+        for c in cases:
+            try:
+                UnitCell(c.params(clearance=args.clearance))
+            except ValueError as err:
+                bad.append(f"{c.case_id}: {err}")
+        if bad and is_root():
+            print(
+                f"dragnet generate: warning: --cases={str(args.cases)!r}: {len(bad)} of "
+                f"{len(cases)} placements are not valid at --clearance={args.clearance} m and "
+                f"will be recorded as failed, e.g. {bad[0]}",
+                file=sys.stderr,
+                flush=True,
+            )
     else:
         raise ValueError(
             "give the cases: --grid, --random N --packing P, --cases FILE.csv "

@@ -101,7 +101,7 @@ def cell_from_args(args: argparse.Namespace):
 
     Raises :class:`ValueError` (incl. ``PlacementError``) naming the bad value.
     """
-    from dragnet.unitcells import CellParams, SmallSphere, UnitCell
+    from dragnet.unitcells import CellParams, PlacementError, SmallSphere, UnitCell
 
     small = None
     if not args.no_small:
@@ -121,7 +121,40 @@ def cell_from_args(args: argparse.Namespace):
         clearance=args.clearance,
         face_clearance=args.face_clearance,
     )
-    return UnitCell(params)
+    try:
+        return UnitCell(params)
+    except PlacementError as err:
+        if small is None:
+            raise
+        d_max = _largest_d(params)
+        hint = (
+            f"at this position --d must be below {d_max:.4g} m"
+            if d_max > 0
+            else "no small sphere fits at this position"
+        )
+        raise PlacementError(f"{err}; {hint}") from None
+
+
+def _largest_d(params) -> float:
+    """The largest small-sphere diameter [m] accepted at ``params.small``'s centre (0: none)."""
+    from dataclasses import replace
+
+    from dragnet.unitcells import SmallSphere, UnitCell
+
+    def fits(d):
+        try:
+            UnitCell(replace(params, small=SmallSphere(d, params.small.center)))
+        except ValueError:  # PlacementError included
+            return False
+        return True
+
+    lo, hi = 0.0, params.small.diameter
+    if not fits(lo + 1e-12 * params.L):
+        return 0.0
+    for _ in range(50):  # bisection to ~1e-15 L: placements are pure geometry, microseconds
+        mid = 0.5 * (lo + hi)
+        lo, hi = (mid, hi) if fits(mid) else (lo, mid)
+    return lo
 
 
 def _check_output(option: str, path: Path | None) -> None:

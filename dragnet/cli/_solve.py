@@ -5,6 +5,8 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import logging
+import math
+import sys
 
 from dragnet.unitcells import RESOLUTIONS
 
@@ -95,14 +97,25 @@ def run(args: argparse.Namespace) -> int:
     """Run ``dragnet solve``."""
     from dragnet.stokes import StokesParams
 
+    if not (math.isfinite(args.dp) and args.dp != 0):
+        raise ValueError(
+            f"--dp={args.dp} must be a finite, nonzero pressure drop [Pa] "
+            "(the normalised drags divide by dP L^2)"
+        )
     cell = cell_from_args(args)
     params = StokesParams(
         mode=args.mode, solver=args.solver, dp=args.dp, mu=args.mu, symmetry=args.symmetry
     )
+
+    def progress(msg):  # stage lines on stderr (free in --json mode too), rank 0 only
+        if is_root():
+            print(f"dragnet solve: {msg}", file=sys.stderr, flush=True)
+
     with stdout_to_stderr(args.json):
         from dragnet.stokes import solve
 
-        res = solve(cell, args.resolution, params)
+        progress(f"meshing the {cell.packing} cell at {args.resolution} resolution ...")
+        res = solve(cell, args.resolution, params, progress=progress)
         rec = result_record(res, cell)
     if not is_root():
         return 0

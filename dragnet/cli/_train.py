@@ -85,6 +85,13 @@ def _check(args) -> tuple[str, ...] | None:
     return names
 
 
+def _mse_units(transform: str) -> str:
+    """What the training MSEs measure (:func:`dragnet.ann.transform_target`)."""
+    if transform == "none":
+        return "units of the drag share F/(dP L^2)"
+    return f"units of the transformed target, {transform}(F/(dP L^2))"
+
+
 def _progress(rec) -> None:
     val = f"{rec.val:.3e}" if rec.val == rec.val else "-"
     test = f"{rec.test:.3e}" if rec.test == rec.test else "-"
@@ -116,7 +123,10 @@ def run(args: argparse.Namespace) -> int:
     from dragnet.ann._training import train_from_csv
 
     features = _check(args) or FEATURES
+    units = _mse_units(args.target_transform)
     with stdout_to_stderr(args.json):
+        if not args.quiet:
+            print(f"dragnet train: epoch MSEs in {units}", file=sys.stderr, flush=True)
         res = train_from_csv(
             args.data,
             features=features,
@@ -134,7 +144,8 @@ def run(args: argparse.Namespace) -> int:
     print(
         f"trained {'-'.join(map(str, res.model.layer_sizes))} on {res.data.y.size} rows of "
         f"{args.data}: {tr['epochs']} epochs, best {tr['best_epoch']} ({tr['stop_reason']}), "
-        f"best val MSE {tr['best_val_mse']:.3e}, {res.seconds:.1f} s; wrote {args.out}"
+        f"best val MSE {tr['best_val_mse']:.3e} in {units}, {res.seconds:.1f} s; wrote {args.out}"
     )
+    print("metrics of the drag share F/(dP L^2) (MSE and RMSE in its units):")
     print(res.evaluation.table())
     return 0

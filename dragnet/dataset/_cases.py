@@ -108,10 +108,20 @@ def read_cases_csv(path: str | os.PathLike) -> list[GridCase]:
     An optional ``case_id`` column names the cases (letters, digits, ``._+-``; it names the
     record file); without it, or where it is empty, the id is
     :func:`dragnet.unitcells.case_id`. Other columns are ignored. Placements are not checked
-    here: an invalid one fails when the sweep builds the cell. A missing column, a value that is
-    not a number or an unknown packing raises :class:`ValueError` naming the line.
+    here (``dragnet generate --cases`` checks them at its clearance before solving). A missing
+    column, a value that is not a number, an unknown packing or a file that is not UTF-8 text
+    raises :class:`ValueError` naming the line (or the file).
     """
     path = os.fspath(path)
+    try:
+        return _read_cases(path)
+    except UnicodeDecodeError as err:
+        raise ValueError(
+            f"{path}: not a UTF-8 text CSV file ({err.reason} at byte {err.start})"
+        ) from None
+
+
+def _read_cases(path: str) -> list[GridCase]:
     # utf-8-sig: a byte-order mark (spreadsheet exports) is not part of the first column name
     with open(path, newline="", encoding="utf-8-sig") as f:
         reader = csv.DictReader(f, restkey=_EXTRA)

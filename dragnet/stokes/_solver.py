@@ -36,7 +36,7 @@ import numpy as np
 from dragnet.unitcells import RESOLUTIONS, CellMesh, CellParams, MeshParams, UnitCell, mesh_cell
 
 from ._conventions import force_from_residual, traction_on_solid
-from ._results import SolverInfo, SphereForce, StokesParams, StokesResult, Timings
+from ._results import SolverInfo, SphereForce, StokesParams, StokesResult, Timings, mirror_label
 
 __all__ = ["solve", "solve_mesh"]
 
@@ -48,6 +48,7 @@ def solve(
     resolution: MeshParams | str = "production",
     params: StokesParams | None = None,
     comm=None,
+    progress=None,
 ) -> StokesResult:
     """Mesh ``cell`` and solve Stokes flow in it.
 
@@ -61,6 +62,9 @@ def solve(
         Physics and solver settings.
     comm : MPI communicator, optional
         Defaults to COMM_WORLD.
+    progress : callable, optional
+        Called with one line of text when the mesh is built (its size) and when the solve
+        is done, e.g. ``print`` to stderr from a command-line tool.
 
     Returns
     -------
@@ -79,7 +83,24 @@ def solve(
         log.info("symmetry=True: the cell has no mirror plane (small sphere off x, z = L/2)")
     cm = mesh_cell(cell, resolution, comm=comm, periodic=params.mode == "periodic", mirror=mirror)
     t_mesh = time.perf_counter() - t0
-    return solve_mesh(cm, params, t_mesh=t_mesh)
+    if progress is not None:
+        part = (
+            ""
+            if not any(mirror)
+            else f" (the part the mirror planes leave: {mirror_label(mirror)})"
+        )
+        progress(
+            f"meshed {cm.stats.n_cells:,} cells{part} in {t_mesh:.1f} s; "
+            f"assembling and solving ({params.solver} solver) ..."
+        )
+    res = solve_mesh(cm, params, t_mesh=t_mesh)
+    if progress is not None:
+        t = res.timings
+        progress(
+            f"solved {res.n_dofs:,} unknowns ({res.solver.ksp}) in "
+            f"{t.assemble + t.solve:.1f} s; forces in {t.forces:.1f} s"
+        )
+    return res
 
 
 def solve_mesh(
