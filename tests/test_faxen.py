@@ -23,16 +23,27 @@ def test_field_mean_velocity_is_darcy_velocity(packing):
 
 
 @pytest.mark.parametrize("packing", PACKINGS)
-def test_field_mirror_symmetry(packing):
-    # x -> L - x is a symmetry of every cell and of the flow along y: u_y even, u_x odd
-    # (to mesh error: the unstructured mesh is not mirror symmetric; worst near the walls)
+def test_field_has_the_symmetries_of_the_cell(packing):
+    # the 16 maps of the cell problem (x and z mirrors, x <-> z, y mirror with the flow
+    # reversed) leave the shipped (averaged) field unchanged; the FEM sample it averages was
+    # symmetric to the mesh error already: u_y within 2 % (median), grad p within 10 %
+    from dragnet.faxen._field import _images, asymmetry
+
     f = load_field(packing)
-    both = f.fluid & f.fluid[::-1]
-    scale = np.abs(f.u_hat[..., 1]).max()
-    even = np.abs(f.u_hat[..., 1] - f.u_hat[::-1, :, :, 1])[both]
-    odd = np.abs(f.u_hat[..., 0] + f.u_hat[::-1, :, :, 0])[both]
-    assert np.median(even) < 0.02 * scale and np.median(odd) < 0.02 * scale
-    # a wrongly oriented field (flow along x) would fail both
+    for a in (f.u_hat, f.lap_hat):
+        scale = np.abs(a).max()
+        for im in _images(a):
+            np.testing.assert_allclose(im, a, rtol=0, atol=1e-6 * scale)
+    assert f.provenance["asymmetry_u_y"] < 0.02
+    assert f.provenance["asymmetry_lap_y"] < 0.1
+    # the measure sees a wrongly oriented field (the flow along x): many times less symmetric
+    along_x = np.swapaxes(f.u_hat[..., 1], 0, 1)
+    wrong = asymmetry(along_x, np.swapaxes(f.fluid, 0, 1))
+    assert wrong > 0.03 and wrong > 10 * f.provenance["asymmetry_u_y"]
+    # image cells get the same Faxén drag: (x, y, z) -> (z, y, x) and (x, L - y, z)
+    c = np.array([[0.0031, 0.0042, 0.0017], [0.0017, 0.0042, 0.0031], [0.0031, 0.0058, 0.0017]])
+    fx = faxen_drag(packing, 2e-4, c)
+    assert fx[0] == pytest.approx(fx[1], rel=1e-6) and fx[0] == pytest.approx(fx[2], rel=1e-6)
 
 
 def test_save_load_roundtrip_and_corrupt(tmp_path):
@@ -59,20 +70,27 @@ def test_faxen_scaling_and_errors():
         faxen_drag("SC", 1e-4, [0.02, 0.005, 0.005])
 
 
-@pytest.mark.fem
 def test_faxen_is_the_small_sphere_limit_of_fem():
     # in the open pore of SC the FEM drag exceeds Faxén's by the walls' reflection of the
-    # sphere's disturbance, which is first order in d: the relative gap shrinks ~linearly
-    from dragnet.stokes import solve
-    from dragnet.unitcells import CellParams, SmallSphere
+    # sphere's disturbance, which is first order in d: the relative gap grows linearly from 0.
+    # FEM at production (the committed grid; a coarse mesh's ~3 % error on d = 0.1 mm would
+    # swamp the gap there)
+    import csv
+    from pathlib import Path
 
+    path = Path(__file__).resolve().parents[1] / "data" / "table51.csv"
+    with open(path, newline="") as f:
+        rows = {
+            float(r["d"]): r
+            for r in csv.DictReader(f)
+            if r["packing"] == "SC" and (r["x"], r["y"], r["z"]) == ("0.005",) * 3
+        }
+    ds = [1e-4, 2e-4, 3e-4, 4e-4]
     c = (0.005, 0.005, 0.005)
-    gaps = []
-    for d in (1e-4, 3e-4):
-        fem = solve(CellParams("SC", small=SmallSphere(d, c)), "coarse").small_drag_normalized
-        gaps.append(1 - faxen_drag("SC", d, c)[0] / fem)
+    gaps = np.array([1 - faxen_drag("SC", d, c)[0] / float(rows[d]["fem_drag"]) for d in ds])
     assert 0 < gaps[0] < 0.07
-    assert 0.2 < gaps[0] / gaps[1] < 0.5  # ~1/3 for a first-order effect
+    slope = gaps / np.array(ds)
+    assert slope.max() / slope.min() < 1.1  # linear in d, through 0
 
 
 def test_a_given_field_must_be_of_the_packing_asked():

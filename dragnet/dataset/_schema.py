@@ -96,8 +96,9 @@ _COLUMNS = (
         "float",
         "-",
         "Faxén drag of the small sphere on the skeleton-only flow, 3πμd(u + d²/24 ∇²u) / (ΔP L²) "
-        "(`dragnet.faxen`; derived at consolidation from the shipped skeleton fields; empty "
-        "for failed cases)",
+        "(`dragnet.faxen`; derived at consolidation from the shipped skeleton fields, which "
+        "have the cell's symmetries, so image cells get equal values; negative in the eddies "
+        "by the SC contacts, where the FEM drag is too; empty for failed cases)",
     ),
     Column(
         "fem_drag",

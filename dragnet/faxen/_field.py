@@ -124,6 +124,32 @@ class SkeletonField:
             )
         return out
 
+    def symmetrized(self) -> SkeletonField:
+        """The field averaged over the 16 symmetries of the cell problem.
+
+        The exact skeleton flow has them all: the mirrors ``x -> L - x`` and ``z -> L - z``
+        (the normal component changes sign), the swap ``x <-> z`` (components swapped) and the
+        mirror ``y -> L - y`` with the flow reversed (Stokes flow is reversible: ``u_y`` and
+        ``grad p`` along y even, the transverse components odd). A mesh is not symmetric, so
+        the sampled field is so only to the mesh error (the pressure gradient of a P1 pressure
+        least: tens of % node to node); the average is a better estimate and gives every
+        pair of image cells the same Faxén drag. Nodes are fluid only if all their images are.
+        """
+        fluid = np.logical_and.reduce(_images(self.fluid))
+        u = np.mean(_images(self.u_hat), axis=0)
+        lap = np.mean(_images(self.lap_hat), axis=0)
+        u[~fluid] = 0.0
+        lap[~fluid] = 0.0
+        # how far the sample was from symmetric (median over the fluid nodes, relative to
+        # the largest value): the mesh error the average removes
+        prov = dict(
+            self.provenance,
+            symmetrized=True,
+            asymmetry_u_y=asymmetry(self.u_hat[..., 1], fluid),
+            asymmetry_lap_y=asymmetry(self.lap_hat[..., 1], fluid),
+        )
+        return SkeletonField(self.packing, self.L, u, lap, fluid, prov)
+
     @cached_property
     def _interpolator(self):
         """Trilinear interpolator of ``(u_hat, lap_hat)``, built once per field."""
@@ -143,8 +169,47 @@ class SkeletonField:
         return vals[:, :3], vals[:, 3:]
 
 
+def _images(a: np.ndarray) -> list[np.ndarray]:
+    """``a`` (n, n, n[, 3]) under the 16 maps ``Ry^r S^s Mz^b Mx^a`` of the cell problem.
+
+    A vector field's components follow: Mx flips x, Mz flips z, the swap S exchanges x and
+    z, and Ry (the y mirror with the flow reversed) flips x and z.
+    """
+    vec = a.ndim == 4
+
+    def flip(v, comps):
+        if not vec:
+            return v
+        sign = np.ones(3)
+        sign[list(comps)] = -1.0
+        return v * sign
+
+    out = []
+    for mx in (False, True):
+        b = flip(a[::-1], [0]) if mx else a
+        for mz in (False, True):
+            c = flip(b[:, :, ::-1], [2]) if mz else b
+            for sw in (False, True):
+                e = c
+                if sw:
+                    e = np.swapaxes(c, 0, 2)
+                    e = e[..., ::-1] if vec else e  # (x, y, z) components -> (z, y, x)
+                for ry in (False, True):
+                    out.append(flip(e[:, ::-1], [0, 2]) if ry else e)
+    return out
+
+
+def asymmetry(a: np.ndarray, fluid: np.ndarray) -> float:
+    """Median over ``fluid`` nodes of ``max_g |g a - a|`` / ``max |a|`` for a y-component.
+
+    ``a`` (n, n, n) is the flow-direction component of a field (even under all 16 maps).
+    """
+    dev = np.max([np.abs(im - a) for im in _images(a)], axis=0)
+    return float(np.median(dev[fluid]) / np.abs(a[fluid]).max())
+
+
 def compute_skeleton_field(
-    packing: str, resolution="production", n: int = 41, comm=None
+    packing: str, resolution="production", n: int = 41, comm=None, symmetrize: bool = True
 ) -> SkeletonField:
     """Solve the skeleton-only cell of ``packing`` and sample its flow on an ``n^3`` grid.
 
@@ -158,6 +223,8 @@ def compute_skeleton_field(
         Grid nodes per direction (>= 2).
     comm : MPI communicator, optional
         Serial by default (the sampling gathers on rank 0).
+    symmetrize : bool
+        Average the sampled field over the cell's symmetries (:meth:`SkeletonField.symmetrized`).
     """
     import ufl
     from dolfinx.fem.petsc import LinearProblem
@@ -212,7 +279,7 @@ def compute_skeleton_field(
         "wall_time_s": time.perf_counter() - t0,
     }
     log.info("skeleton field %s: %d of %d nodes in the fluid", packing, fluid.sum(), fluid.size)
-    return SkeletonField(
+    out = SkeletonField(
         packing=cell.packing,
         L=L,
         u_hat=(u_vals * params.mu / params.dp).reshape(*shape, 3),
@@ -220,6 +287,7 @@ def compute_skeleton_field(
         fluid=fluid.reshape(shape),
         provenance=prov,
     )
+    return out.symmetrized() if symmetrize else out
 
 
 @lru_cache(maxsize=8)
