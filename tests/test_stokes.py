@@ -309,6 +309,17 @@ def test_iterative_solver_raises_when_it_does_not_converge(coarse_results):
 
 
 @pytest.mark.fem
+def test_upper_triangle_storage_gives_the_full_matrix_forces(coarse_results):
+    # SBAIJ (the default) hands MUMPS the same symmetric matrix as AIJ: the same LDL^T
+    cm, ref = coarse_results["BCC"]
+    full = solve_mesh(cm, StokesParams(solver="direct", symmetric_storage=False))
+    assert ref.params.symmetric_storage and ref.solver.kind == "direct"
+    for a, b in zip(ref.forces, full.forces, strict=True):
+        np.testing.assert_allclose(a.F, b.F, rtol=1e-10, atol=1e-14 * ref.total_force)
+    assert full.solver.residual < 1e-12 and ref.solver.residual < 1e-12
+
+
+@pytest.mark.fem
 def test_out_of_core_direct_solve_gives_the_in_core_forces(coarse_results, tmp_path, monkeypatch):
     import os
     import subprocess
@@ -415,6 +426,7 @@ def test_block_low_rank_factors_are_recorded_and_close(coarse_results, out_of_co
         (dict(max_it=True), "max_it=True must be an integer >= 1"),
         (dict(direct_max_dofs=float("nan")), "direct_max_dofs=nan must be an integer >= 0"),
         (dict(out_of_core_dofs=-1), "out_of_core_dofs=-1 must be an integer >= 0"),
+        (dict(symmetric_storage=1), "symmetric_storage=1 must be True or False"),
     ],
 )
 def test_stokes_params_refuse_bad_values(kw, needle):

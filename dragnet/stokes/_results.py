@@ -78,6 +78,11 @@ class StokesParams:
         (a quarter of) the unknowns; the meshes differ from the whole cell's, so forces agree
         with it to the mesh error, not to round-off. Used by :func:`solve`; ignored by
         :func:`solve_mesh`, which takes the mesh as built. Not with ``periodic``.
+    symmetric_storage : bool
+        Direct solver: hand MUMPS the upper triangle only (PETSc SBAIJ, converted in place
+        after assembly), whose values MUMPS reads without a copy. The same factorisation and
+        solution (to round-off) in ~20 % less peak memory (``benchmarks/bench_stokes.py``);
+        False keeps the full AIJ matrix.
     """
 
     mode: str = "cell"
@@ -90,6 +95,7 @@ class StokesParams:
     direct_max_dofs: int = 600_000
     out_of_core_dofs: int = 150_000
     symmetry: bool = False
+    symmetric_storage: bool = True
 
     def __post_init__(self):
         if self.mode not in MODES:
@@ -117,8 +123,9 @@ class StokesParams:
         for name in ("dp", "p_out"):
             if not math.isfinite(real(name)):
                 raise ValueError(f"{name}={getattr(self, name)!r} must be finite (Pa)")
-        if not isinstance(self.symmetry, bool):
-            raise ValueError(f"symmetry={self.symmetry!r} must be True or False")
+        for name in ("symmetry", "symmetric_storage"):
+            if not isinstance(getattr(self, name), bool):
+                raise ValueError(f"{name}={getattr(self, name)!r} must be True or False")
         if self.mode == "periodic" and self.p_out != 0.0:
             raise ValueError(
                 f"p_out={self.p_out!r} has no meaning in mode='periodic' (the pressure is the "
