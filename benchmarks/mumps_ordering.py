@@ -27,9 +27,10 @@ import numpy as np
 def metis_nodend(indptr, indices, n):
     """``METIS_NodeND`` of a graph in CSR form (no diagonal): the permutation ``perm``."""
     lib = ctypes.CDLL("libmetis.so.5")
-    probe = np.full(40, 0, dtype=np.int64)  # 40 = METIS_NOPTIONS; -1 fills = idx_t width
+    # METIS_NOPTIONS = 40 values of idx_t, all -1: a 64-bit idx_t fills 320 bytes, a 32-bit 160
+    probe = np.zeros(40, dtype=np.int64)
     lib.METIS_SetDefaultOptions(probe.ctypes.data_as(ctypes.c_void_p))
-    idx = np.int32 if (probe.view(np.int32)[:40] == -1).all() else np.int64
+    idx = np.int64 if (probe.view(np.int32)[40:80] == -1).all() else np.int32
     xadj, adj = (np.ascontiguousarray(a, dtype=idx) for a in (indptr, indices))
     nv = np.array([n], dtype=idx)
     opts = np.full(40, -1, dtype=idx)

@@ -129,9 +129,10 @@ def read_training_csv(
     """Read the rows usable for training from a dataset CSV (:mod:`dragnet.dataset` schema).
 
     Rows whose ``status`` is not ``ok`` are skipped (failed solves keep their row). Raises
-    ValueError for a missing column, an unreadable file, no usable row, or an ``ok`` row
-    that is malformed: too few or too many fields, or a feature or target that is empty,
-    not a number or not finite (the message names the line, the column and the value).
+    ValueError for a missing column, an unreadable file, no usable row, a row of any status
+    with too few or too many fields (a damaged file), or an ``ok`` row with a feature or
+    target that is empty, not a number or not finite (the message names the line, the column
+    and the value).
     """
     path = Path(path)
     if not path.is_file():
@@ -141,7 +142,8 @@ def read_training_csv(
     try:
         reader = csv.DictReader(io.StringIO(raw.decode("utf-8")))
         header = reader.fieldnames or []
-        rows = list(reader)
+        lines = [(reader.line_num, row) for row in reader]  # physical line of each row
+        rows = [row for _, row in lines]
     except (UnicodeDecodeError, csv.Error) as err:
         raise ValueError(f"{path}: not a readable CSV file: {err}") from None
     extra = ("cgm_v", "cgm_s", "faxen", "d_over_D", "porosity", "d", "x", "y", "z", "L")
@@ -153,7 +155,7 @@ def read_training_csv(
         raise ValueError(f"{path}: missing columns {', '.join(missing)}")
     X, y, ids, pack, cols, lengths = [], [], [], [], {c: [] for c in extra if c in header}, []
     skipped = 0
-    for line, row in enumerate(rows, start=2):  # line 1 is the header
+    for line, row in lines:
         if None in row or None in row.values():  # DictReader's marks of a long/short row
             n = sum(v is not None for k, v in row.items() if k is not None)
             n += len(row.get(None) or ())

@@ -108,6 +108,10 @@ def print_json(obj) -> None:
 def is_root() -> bool:
     """True on MPI rank 0 (or without MPI): only rank 0 prints."""
     if "mpi4py.MPI" not in sys.modules:
+        # before MPI is imported (it is heavy), the launcher's rank: Open MPI, MPICH/PMI(x)
+        for var in ("OMPI_COMM_WORLD_RANK", "PMIX_RANK", "PMI_RANK"):
+            if os.environ.get(var, "").isdigit():
+                return int(os.environ[var]) == 0
         return True
     from mpi4py import MPI
 

@@ -49,11 +49,14 @@ def write_figures(model, evaluation, folder: Path) -> list[str]:
     from dragnet.ann._figures import plot_band_errors, plot_parity, plot_training_curve
 
     folder.mkdir(exist_ok=True)  # its parent must exist (checked by run)
-    out = []
+    out, stems = [], set()
     for name, s in evaluation.sets.items():
         if name in ("train", "val"):
             continue
         stem = "".join(c if c.isalnum() or c in "._-" else "-" for c in name)  # portable
+        while stem in stems:  # two names alike but for the replaced characters
+            stem += "_"
+        stems.add(stem)
         out.append(str(plot_parity(s, folder / f"parity_{stem}.png")))
         out.append(str(plot_band_errors(s, folder / f"band_errors_{stem}.png")))
     if model.history is not None and "epoch" in model.history:

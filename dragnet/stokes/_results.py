@@ -80,8 +80,9 @@ class StokesParams:
         :func:`solve_mesh`, which takes the mesh as built. Not with ``periodic``.
     symmetric_storage : bool
         Direct solver: hand MUMPS the upper triangle only (PETSc SBAIJ, converted in place
-        after assembly), whose values MUMPS reads without a copy. The same factorisation and
-        solution (to round-off) in ~20 % less peak memory (``benchmarks/bench_stokes.py``);
+        after assembly), whose values MUMPS reads without a copy in serial. The same
+        factorisation and solution (to round-off) in 16 % less peak memory on a 573k-unknown
+        SC cell (``benchmarks/mumps_memory.py``, ``results/mumps_ordering_memory.txt``);
         False keeps the full AIJ matrix.
     """
 

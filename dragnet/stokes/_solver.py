@@ -64,7 +64,7 @@ def solve(
         Defaults to COMM_WORLD.
     progress : callable, optional
         Called with one line of text when the mesh is built (its size) and when the solve
-        is done, e.g. ``print`` to stderr from a command-line tool.
+        is done, on every MPI rank (a command-line tool prints on rank 0 only).
 
     Returns
     -------
@@ -627,7 +627,7 @@ def _solve_linear(a_form, L_form, a_ufl, bcs, V, Q, mu, dx, kind, params, mpcs):
             b = fp.assemble_vector_block(L_form, a_form, bcs=bcs)
             if params.symmetric_storage:
                 # the upper triangle only (SBAIJ, converted in place): MUMPS's LDL^T then
-                # reads its values without a copy, ~20 % less peak memory, same factors
+                # reads its values without a copy (serial), 16 % less peak memory, same factors
                 A.setOption(PETSc.Mat.Option.SYMMETRIC, True)
                 A.convert("sbaij")
         else:
