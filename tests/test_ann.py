@@ -1,6 +1,7 @@
 """dragnet.ann: Levenberg-Marquardt, Jacobian, early stopping, model files, shipped model."""
 
 import csv
+import dataclasses
 import json
 import os
 import subprocess
@@ -188,7 +189,10 @@ def test_lm_rejected_step_raises_mu():
     mu = out.history["mu"]
     # accepted: mu * 0.1, rejected: mu * 10 per retry; ends above mu_max
     ratios = mu[1:] / mu[:-1]
-    assert np.all(np.isclose(ratios, 0.1) | (ratios > 1))
+    # between recorded epochs: one acceptance (x 0.1) after k >= 0 rejections (x 10 each)
+    k = np.log10(ratios) + 1.0
+    assert np.allclose(k, np.round(k), atol=1e-9) and np.all(np.round(k) >= 0)
+    assert np.any(np.round(k) >= 1)  # some steps were rejected before one was accepted
     assert out.stop_reason == "mu_max" and mu[-1] > 1e10
 
 
@@ -359,6 +363,17 @@ def test_estimator_takes_dataframe_columns_by_name_not_position():
     np.testing.assert_array_equal(est.predict(shuffled), est.predict(X))
     with pytest.raises(ValueError, match="lacks the feature column.*cgm_v"):
         est.predict(df.rename(columns={"cgm_v": "q"}))
+    # explicit feature_names take a frame's columns by name when fitting too
+    named = DragNetRegressor((4,), max_epochs=5, random_state=0, feature_names=NAMES)
+    np.testing.assert_array_equal(named.fit(shuffled, y).predict(X), est.predict(X))
+    with pytest.raises(ValueError, match="lacks the feature column.*cgm_v.*named in"):
+        named.fit(df.rename(columns={"cgm_v": "q"}), y)
+    # the exported model reads a frame by name too, and agrees with the estimator
+    model = est.to_model()
+    np.testing.assert_array_equal(model.predict(shuffled), est.predict(X))
+    np.testing.assert_array_equal(model.in_range(shuffled), model.in_range(X))
+    with pytest.raises(ValueError, match="lacks the feature column.*cgm_v"):
+        model.predict(df.rename(columns={"cgm_v": "q"}))
     # refitted on an array: the names of the earlier fit do not linger
     est.fit(X, y)
     assert not hasattr(est, "feature_names_in_")
@@ -401,6 +416,15 @@ def test_predict_in_chunks_agrees_with_row_by_row():
         np.testing.assert_allclose(p[rows], single, rtol=1e-13, atol=0)
 
 
+def test_model_predict_edge_rows():
+    m = load_model()
+    assert m.predict(np.empty((0, 7))).shape == (0,)
+    X = np.tile(np.array([0.01, 0.02, 0.1, 0.4, 0.1, 0.2, 0.1]), (4, 1))
+    X[1, 0], X[2, 3], X[3, 6] = np.inf, np.nan, -np.inf
+    p = m.predict(X)
+    assert np.isfinite(p[0]) and np.all(np.isnan(p[1:]))  # not a saturated, finite drag
+
+
 def test_save_load_roundtrip_is_bit_for_bit(tmp_path):
     m = DragModel.load(DATA / "ann_golden_model.npz")
     path = m.save(tmp_path / "sub" / "model.npz")
@@ -414,6 +438,9 @@ def test_save_load_roundtrip_is_bit_for_bit(tmp_path):
     for k in a:
         assert np.array_equal(a[k], b[k]), k
     assert m2.metadata == m.metadata and m2.case_ids == m.case_ids
+    # metadata as a trainer builds it (NaN, tuples) already holds what a reload gives back
+    m3 = dataclasses.replace(m, metadata={"best_val_mse": float("nan"), "sizes": (20, 20)})
+    assert m3.metadata == DragModel.load(m3.save(tmp_path / "m3.npz")).metadata
 
 
 def _write_arrays(path, arrays):
@@ -607,6 +634,11 @@ def test_log_target_leaves_out_nonpositive_drags_and_says_so(tmp_path, caplog):
     assert meta["nonpositive_target_left_out"] == ["S-3-0004"]
     assert meta["n_rows_used"] == 79 and "S-3-0004" not in res.model.case_ids
     assert "1 rows with drag <= 0 left out" in caplog.text
+    # evaluation reports that row apart: not as unseen, not in "all"
+    from dragnet.ann import evaluate_model, read_training_csv
+
+    ev = evaluate_model(res.model, read_training_csv(path, features=res.model.feature_names))
+    assert ev.sets["left_out"].n == 1 and ev.sets["all"].n == 79 and "unseen" not in ev.sets
     with pytest.raises(ValueError, match="needs targets > 0"):  # the estimator itself refuses
         from dragnet.ann import DragNetRegressor
 
@@ -706,7 +738,9 @@ def test_evaluation_reports_the_faxen_baseline():
     s = evaluate_model(m, data).sets["all"]
     with open(TABLE51, newline="") as f:
         col = {r["case_id"]: float(r["faxen"]) for r in csv.DictReader(f) if r["status"] == "ok"}
-    np.testing.assert_array_equal(s.predictions["faxen"], [col[c] for c in data.case_ids])
+    left = set(m.metadata["data"]["nonpositive_target_left_out"])
+    used = [col[c] for c in data.case_ids if c not in left]
+    np.testing.assert_array_equal(s.predictions["faxen"], used)
     # Faxén (no wall reflections) is a lower bound of the resolved drag nearly everywhere
     assert np.mean(s.predictions["faxen"] < s.y_true) > 0.9
     assert set(s.metrics) == {"network", "cgm_v", "cgm_s", "faxen"}

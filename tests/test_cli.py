@@ -9,6 +9,7 @@ from pathlib import Path
 import pytest
 
 import dragnet
+from dragnet.cli import COMMANDS
 
 SC_ARGS = ["--packing", "SC", "--d", "0.001", "--pos", "0.005", "0.005", "0.005"]
 
@@ -218,13 +219,13 @@ def test_bad_input_exits_2_with_one_line(args, needle):
     assert lines[0].startswith("dragnet")
 
 
-@pytest.mark.parametrize("args", [[], ["mesh"], ["demo"]])
+@pytest.mark.parametrize("args", [[], *([c.lstrip("_")] for c in COMMANDS)])
 def test_help(args):
     r = run(*args, "--help")
     assert r.returncode == 0, r.stderr
-    assert r.stdout.startswith("usage: dragnet")
+    assert r.stdout.startswith("usage: dragnet" + (f" {args[0]}" if args else ""))
     if not args:
-        assert "mesh" in r.stdout and "demo" in r.stdout
+        assert all(c.lstrip("_") in r.stdout for c in COMMANDS)
     if args == ["mesh"]:
         assert "--packing" in r.stdout and "--resolution" in r.stdout and "--json" in r.stdout
 

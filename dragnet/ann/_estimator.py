@@ -238,7 +238,18 @@ class DragNetRegressor(RegressorMixin, BaseEstimator):
 
     def _inputs(self, X, fitting: bool) -> np.ndarray:
         cols = getattr(X, "columns", None)
-        if cols is not None and not fitting and hasattr(self, "feature_names_"):
+        if cols is not None and fitting and self.feature_names is not None:
+            # named columns and named features: take them by name, never by position
+            names = [str(c) for c in cols]
+            wanted = [str(f) for f in self.feature_names]
+            missing = [f for f in wanted if f not in names]
+            if missing:
+                raise ValueError(
+                    f"X lacks the feature column(s) {', '.join(missing)} named in "
+                    f"feature_names (columns given: {', '.join(names)})"
+                )
+            X = X[[cols[names.index(f)] for f in wanted]]
+        elif cols is not None and not fitting and hasattr(self, "feature_names_"):
             names = [str(c) for c in cols]
             missing = [f for f in self.feature_names_ if f not in names]
             named = hasattr(self, "feature_names_in_") or self.feature_names is not None

@@ -2,9 +2,11 @@
 
 The predictors compared on each set of rows are the network, CGM-V (the ``cgm_v`` column taken
 as the prediction of ``fem_drag``) and CGM-S (``cgm_s``). The sets are the model's own split
-(``train``, ``val``, ``test``, from the case ids stored in the model), ``unseen`` (rows of the
-data the model was not trained on, e.g. after the dataset grew), ``all``, and every extra
-dataset by name.
+(``train``, ``val``, ``test``, from the case ids stored in the model), ``left_out`` (the rows
+training set aside because a log-target model cannot fit a drag <= 0: the model's
+``metadata["data"]["nonpositive_target_left_out"]``), ``unseen`` (other rows of the data the
+model was not trained on, e.g. after the dataset grew), ``all`` (every row but the left-out
+ones), and every extra dataset by name.
 
 Relative error ``|pred - fem| / |fem|`` is summarised (median, p90, max) in fixed d/D bands
 :data:`BAND_EDGES`, ``[lo, hi)`` with the last band closed. Fixed edges (rather than quantiles)
@@ -234,12 +236,18 @@ def evaluate_model(
     def sub(name, m):
         return _set_eval(name, y[m], {k: v[m] for k, v in preds.items()}, dod[m], band_edges)
 
+    # rows training set aside (drag <= 0 under a log target): reported apart, not as unseen
+    left_ids = set((model.metadata.get("data") or {}).get("nonpositive_target_left_out") or ())
+    left = np.array([c in left_ids for c in data.case_ids], dtype=bool)
     for code, name in enumerate(("train", "val", "test")):
         if np.any(codes == code):
             sets[name] = sub(name, codes == code)
-    if np.any(codes < 0) and not np.all(codes < 0):
-        sets["unseen"] = sub("unseen", codes < 0)
-    sets["all"] = _set_eval("all", y, preds, dod, band_edges)
+    if np.any(left):
+        sets["left_out"] = sub("left_out", left)
+    unseen = (codes < 0) & ~left
+    if np.any(unseen) and not np.all(codes < 0):
+        sets["unseen"] = sub("unseen", unseen)
+    sets["all"] = sub("all", ~left) if np.any(left) else _set_eval("all", y, preds, dod, band_edges)
     for name, d in (extra or {}).items():
         p = _predictions(model, d)
         sets[name] = _set_eval(name, d.y, p, d.columns["d_over_D"], band_edges)

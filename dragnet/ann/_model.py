@@ -148,7 +148,8 @@ class DragModel:
         set_(self, "input_min", _frozen(self.input_min))
         set_(self, "input_max", _frozen(self.input_max))
         set_(self, "length_scale", float(self.length_scale))
-        set_(self, "metadata", dict(self.metadata))
+        # as the file will hold it (NaN -> None, tuples -> lists): a loaded copy compares equal
+        set_(self, "metadata", _jsonable(dict(self.metadata)))
         if self.case_ids is not None:
             set_(self, "case_ids", tuple(str(c) for c in self.case_ids))
         if self.split is not None:
@@ -172,6 +173,17 @@ class DragModel:
 
     # ------------------------------------------------------------------ inference
     def _as_inputs(self, X) -> np.ndarray:
+        cols = getattr(X, "columns", None)
+        if cols is not None:
+            # a DataFrame: its columns by name (their order may differ from the model's)
+            names = [str(c) for c in cols]
+            missing = [f for f in self.feature_names if f not in names]
+            if missing:
+                raise ValueError(
+                    f"X lacks the feature column(s) {', '.join(missing)} of the model "
+                    f"(columns given: {', '.join(names)})"
+                )
+            X = X[[cols[names.index(f)] for f in self.feature_names]]
         X = np.asarray(X, dtype=np.float64)
         if X.ndim == 1 and X.shape[0] == self.n_features:
             X = X[None, :]
@@ -186,17 +198,26 @@ class DragModel:
         """Normalised drag ``F_y / (dP L^2)`` for the rows of ``X``, shape ``(N,)``.
 
         ``X`` has shape ``(N, n_features)``, columns in the order of :attr:`feature_names`
-        (a single row of shape ``(n_features,)`` is accepted). Rows with NaN give NaN.
+        (a DataFrame is read by column name; a single row of shape ``(n_features,)`` is
+        accepted). Rows with a NaN or infinite input give NaN. Inputs outside the training
+        range are extrapolated without warning: :meth:`in_range` is the guard
+        (:func:`dragnet.dem_hook.predict_drag` applies it).
         """
         X = self._as_inputs(X)
         out = np.empty(len(X))
+        if len(X) == 0:
+            return out
         starts = list(range(0, len(X), _PREDICT_CHUNK))
         if len(starts) > 1 and len(X) - starts[-1] < _PREDICT_CHUNK // 4:
             starts.pop()  # no short tail: it joins the previous pass
         for s, e in zip(starts, [*starts[1:], len(X)], strict=True):
             xs = self.input_map.apply(X[s:e])
             out[s:e] = forward(self.layers, self.activations, xs)[:, 0]
-        return inverse_transform_target(self.target_transform, self.target_map.inverse(out))
+        out = inverse_transform_target(self.target_transform, self.target_map.inverse(out))
+        bad = ~np.isfinite(X).all(axis=1)
+        if bad.any():
+            out[bad] = np.nan  # tanh would saturate on ±inf and return a finite drag
+        return out
 
     def in_range(self, X, rtol: float = 0.0) -> np.ndarray:
         """Boolean mask ``(N,)``: rows whose every input lies in the training range.

@@ -22,7 +22,8 @@ def register(subparsers) -> argparse.ArgumentParser:
         help="MSE, RMSE, R2 and relative error by d/D band of a drag model vs CGM-V/CGM-S",
         description=(
             "Evaluate a model file on its own train/validation/test split of a dataset CSV "
-            "(rows it was not trained on are reported as 'unseen') and on extra datasets, "
+            "(rows it was not trained on are reported as 'unseen', rows training set aside for "
+            "a drag <= 0 as 'left_out') and on extra datasets, "
             "beside CGM-V and CGM-S taken as predictions of fem_drag. Optionally write PNG "
             "figures: parity plots, the training curve and relative-error box plots by d/D."
         ),
@@ -91,7 +92,7 @@ def run(args: argparse.Namespace) -> int:
     extra = {}
     for e in args.extra:
         name = e.stem
-        while name in extra or name in ("train", "val", "test", "unseen", "all"):
+        while name in extra or name in ("train", "val", "test", "left_out", "unseen", "all"):
             name += "_"
         extra[name] = read_training_csv(e, features=model.feature_names)
     ev = evaluate_model(model, data, extra)
