@@ -47,7 +47,7 @@ import numpy as np
 from dragnet._io import atomic_write_text, save_figure
 
 
-@dataclass
+@dataclass(frozen=True)
 class Config:
     """Column, particles, flow and run parameters (SI units)."""
 
@@ -106,9 +106,10 @@ def place_fines(cfg: Config, coarse: np.ndarray, rng) -> np.ndarray:
     L, Ly, H = cfg.nx * cfg.D, cfg.ny * cfg.D, cfg.nz * cfg.D
     r, R = cfg.d / 2, cfg.D / 2
     s = 1.1 * cfg.d  # lattice spacing; jitter keeps neighbours apart
-    gx = np.arange(r + 0.05 * cfg.d, L - r, s)
-    gy = np.arange(r + 0.05 * cfg.d, Ly - r, s)
-    gz = np.arange(r + 0.05 * cfg.d, H - r, s)
+    # a margin of 0.05 d from both walls of each axis, wider than the jitter below
+    gx = np.arange(r + 0.05 * cfg.d, L - r - 0.05 * cfg.d, s)
+    gy = np.arange(r + 0.05 * cfg.d, Ly - r - 0.05 * cfg.d, s)
+    gz = np.arange(r + 0.05 * cfg.d, H - r - 0.05 * cfg.d, s)
     pts = np.stack(np.meshgrid(gx, gy, gz, indexing="ij"), -1).reshape(-1, 3)
     from scipy.spatial import cKDTree
 

@@ -170,6 +170,14 @@ def test_uniform_column_is_linear_and_reusable():
     assert col.head_top == pytest.approx(0.1)
     with pytest.raises(ValueError, match="conductivity"):
         col.solve([1e-3, 0, 1e-3, 1e-3, 1e-3])
+    # a NaN head would give NaN gradients, hence NaN forces in YADE: refused by name
+    with pytest.raises(ValueError, match="head_top = nan must be a finite head in m"):
+        col.head_top = float("nan")
+    assert col.head_top == pytest.approx(0.1)
+    with pytest.raises(ValueError, match="head_bottom = inf"):
+        DarcyColumn(edges, head_bottom=float("inf"), head_top=0.05)
+    with pytest.raises(ValueError, match="refine must be an integer >= 1.*2.7"):
+        DarcyColumn(edges, head_bottom=0.0, head_top=0.05, refine=2.7)
 
 
 @fem
@@ -276,6 +284,10 @@ def test_network_law_with_images_equals_predict_drag_on_the_augmented_set():
         (lambda: FluidForces("cgm_s", mu=-1e-3), "mu = -0.001 must be > 0"),
         (lambda: FluidForces("cgm_s", force_scale=float("nan")), "force_scale = nan"),
         (lambda: FluidForces("cgm_s", gravity=(0, 0, float("inf"))), "gravity"),
+        (lambda: FluidForces("cgm_s", gravity=(0, 0)), r"gravity must be 3 numbers .*\(0, 0\)"),
+        (lambda: UniformFlow((0, 1)), r"driving_gradient must be 3 finite numbers in Pa/m"),
+        (lambda: UniformFlow((0, 0, float("nan"))), r"driving_gradient .* nan"),
+        (lambda: UniformFlow(fluid_velocity=(0, 0, float("inf"))), "fluid_velocity"),
         (lambda: bin_spheres([0.0, 1.0], 1.0, [0.0], [-1e-3], 2500.0), "row 0, -0.001"),
         (lambda: bin_spheres([0.0, 0.0], 1.0, [0.0], [1e-3], 2500.0), r"got \[0. 0.\]"),
     ],
@@ -283,6 +295,22 @@ def test_network_law_with_images_equals_predict_drag_on_the_augmented_set():
 def test_coupling_inputs_are_checked_with_the_value(call, match):
     with pytest.raises(ValueError, match=match):
         call()
+
+
+def test_a_non_finite_force_is_never_returned():
+    pos = np.array([[0.0, 0.0, 0.0], [1e-3, 0.0, 0.0]])
+    r = np.full(2, 1e-4)
+
+    def law(ctx):
+        f = np.zeros((len(ctx.dynamic), 3))
+        f[1, 2] = np.nan
+        return f
+
+    with pytest.raises(ValueError, match=r"non-finite force for 1 sphere\(s\); first: row 1"):
+        FluidForces(law)(pos, r, [0, 1])
+    # a flow provider without porosity: the CGM-V law says so before any force is made
+    with pytest.raises(ValueError, match="no finite porosity for 2 particle"):
+        FluidForces("cgm_v", flow=UniformFlow((0, 0, 1.0)))(pos, r, [0, 1])
 
 
 @pytest.mark.parametrize(

@@ -581,7 +581,7 @@ def test_particles_without_gradient_are_not_counted_or_checked():
     F, info = predict_drag(
         X, R, G, model=model, box_size="FCC", out_of_range="raise", return_info=True
     )
-    assert info.n_out_of_range == 0 and not F.any()
+    assert info.n_out_of_range == 0 and info.n_network == 0 and not F.any()
     # a box inside a large sphere has no CGM-S, which matters only with a gradient
     assert not predict_drag(X, R, G, model=model, box_size=1e-3).any()
     with pytest.raises(ValueError, match="lies inside a sphere"):

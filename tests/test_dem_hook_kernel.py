@@ -143,6 +143,35 @@ def test_c_empty_inputs_and_single_particle(monkeypatch):
 
 
 @needs_cc
+def test_distant_particles_are_summed_in_separate_groups(monkeypatch):
+    """Particles far from the packing: the kernel splits at the gaps, values unchanged."""
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
+    from bench_predict import assembly
+
+    x, r = assembly(3000)
+    large = r > 0.5 * r.max()
+    side = np.full(len(x), 2.0 * r.max())
+    idx = np.arange(len(x))
+    ref = sums(monkeypatch, "c", x, r, large, idx, side)
+    far = np.array([[1.0, 1.0, 1.0], [500.0, 300.0, 0.0], [500.0, 300.0, 1e-3 * r.max()]])
+    x2 = np.vstack([x, far])
+    r2 = np.r_[r, r.min(), r.min(), r.max()]  # the last two overlap: one group of two
+    large2 = np.r_[large, False, False, True]
+    side2 = np.r_[side, np.full(3, 2.0 * r.max())]
+    groups = _ckernel._independent_groups(
+        x2, r2, large2.astype(np.uint8), np.arange(len(x2)), 0.5 * side2
+    )
+    assert groups is not None and sorted(len(g) for g in groups)[-3:-1] == [1, 2]
+    assert sum(len(g) for g in groups) == len(x2)
+    c = sums(monkeypatch, "c", x2, r2, large2, np.arange(len(x2)), side2)
+    n = sums(monkeypatch, "numpy", x2, r2, large2, np.arange(len(x2)), side2)
+    assert_agree(c, n, r2)
+    assert_agree(c[:, : len(x)], ref, r)
+    # the overlapping far pair sees each other: solid volume above its own sphere's
+    assert c[0, -2] > c[3, -2] and c[0, -3] == c[3, -3]
+
+
+@needs_cc
 def test_predict_drag_same_with_both_kernels(monkeypatch):
     sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
     from bench_predict import assembly, bench_model

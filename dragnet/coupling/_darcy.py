@@ -17,6 +17,8 @@ method (eq. 4.3–4.4, eq. 5.9) is ``∂P/∂z + γ_w = γ_w dh/dz``: the drag o
 
 from __future__ import annotations
 
+import math
+import numbers
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -33,6 +35,17 @@ def _check_edges(z_edges) -> np.ndarray:
             f"z_edges must be a 1-D increasing array of at least two elevations [m], got {edges}"
         )
     return edges
+
+
+def _check_head(name: str, value) -> float:
+    """A head in metres: a finite real number."""
+    try:
+        v = float(value)
+    except (TypeError, ValueError):
+        v = math.nan
+    if isinstance(value, bool) or not math.isfinite(v):
+        raise ValueError(f"{name} = {value!r} must be a finite head in m")
+    return v
 
 
 def _check_conductivity(conductivity, m: int) -> np.ndarray:
@@ -157,8 +170,8 @@ class DarcyColumn:
         from dragnet._compat import geometry_dofmap, scalar_space
 
         self.z_edges = _check_edges(z_edges)
-        if int(refine) < 1:
-            raise ValueError(f"refine must be >= 1, got {refine!r}")
+        if isinstance(refine, bool) or not isinstance(refine, numbers.Integral) or refine < 1:
+            raise ValueError(f"refine must be an integer >= 1 (elements per cell), got {refine!r}")
         self.refine = int(refine)
         self.gamma_w = float(gamma_w)
         m = len(self.z_edges) - 1
@@ -191,8 +204,8 @@ class DarcyColumn:
         tol = 1e-9 * (z1 - z0)
         bot = fem.locate_dofs_geometrical(V, lambda p: np.abs(p[0] - z0) < tol)
         top = fem.locate_dofs_geometrical(V, lambda p: np.abs(p[0] - z1) < tol)
-        self._hb = fem.Constant(msh, PETSc.ScalarType(head_bottom))
-        self._ht = fem.Constant(msh, PETSc.ScalarType(head_top))
+        self._hb = fem.Constant(msh, PETSc.ScalarType(_check_head("head_bottom", head_bottom)))
+        self._ht = fem.Constant(msh, PETSc.ScalarType(_check_head("head_top", head_top)))
         bcs = [fem.dirichletbc(self._hb, bot, V), fem.dirichletbc(self._ht, top, V)]
         self._problem = LinearProblem(
             a, rhs, bcs=bcs, petsc_options={"ksp_type": "preonly", "pc_type": "lu"}
@@ -209,7 +222,7 @@ class DarcyColumn:
 
     @head_bottom.setter
     def head_bottom(self, value: float) -> None:
-        self._hb.value = value
+        self._hb.value = _check_head("head_bottom", value)
 
     @property
     def head_top(self) -> float:
@@ -218,7 +231,7 @@ class DarcyColumn:
 
     @head_top.setter
     def head_top(self, value: float) -> None:
-        self._ht.value = value
+        self._ht.value = _check_head("head_top", value)
 
     def solve(self, conductivity) -> DarcySolution:
         """Solve for the head with the given conductivity per DEM cell [m/s]."""

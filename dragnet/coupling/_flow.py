@@ -74,8 +74,8 @@ class UniformFlow:
         specific_surface: float = float("nan"),
         rho_s: float = float("nan"),
     ):
-        self.driving_gradient = np.asarray(driving_gradient, dtype=float).reshape(3)
-        self.fluid_velocity = np.asarray(fluid_velocity, dtype=float).reshape(3)
+        self.driving_gradient = _vector3("driving_gradient", driving_gradient, "Pa/m")
+        self.fluid_velocity = _vector3("fluid_velocity", fluid_velocity, "m/s")
         self.porosity = float(porosity)
         self.specific_surface = float(specific_surface)
         self.rho_s = float(rho_s)
@@ -90,6 +90,14 @@ class UniformFlow:
             fluid_velocity=np.broadcast_to(self.fluid_velocity, (n, 3)),
             rho_s=self.rho_s,
         )
+
+
+def _vector3(name: str, value, unit: str) -> np.ndarray:
+    """A finite 3-vector, or a ValueError naming ``name``."""
+    a = np.asarray(value, dtype=float)
+    if a.shape != (3,) or not np.all(np.isfinite(a)):
+        raise ValueError(f"{name} must be 3 finite numbers in {unit}, got {value!r}")
+    return a
 
 
 class SeepageColumn:

@@ -99,8 +99,13 @@ def cell_cgm_s_drag(radii, flow: LocalFlow) -> np.ndarray:
 
 def _finite(x, name):
     x = np.asarray(x, dtype=float)
-    if np.any(~np.isfinite(x)):
-        raise ValueError(f"the flow provider gives no {name} for some particles (NaN)")
+    bad = ~np.isfinite(x)
+    if np.any(bad):
+        rows = np.flatnonzero(bad.reshape(len(x), -1).any(axis=1)) if x.ndim else [0]
+        raise ValueError(
+            f"the flow provider gives no finite {name} for {len(rows)} particle(s) "
+            f"(first: row {int(rows[0])} of the dynamic spheres)"
+        )
     return x
 
 
@@ -184,7 +189,9 @@ class FluidForces:
             raise ValueError(f"unknown drag law {law!r}: one of {LAWS} or a callable")
         self.law = law
         self.flow = UniformFlow() if flow is None else flow
-        self.gravity = np.asarray(gravity, dtype=float).reshape(3)
+        self.gravity = np.asarray(gravity, dtype=float)
+        if self.gravity.shape != (3,):
+            raise ValueError(f"FluidForces: gravity must be 3 numbers in m/s², got {gravity!r}")
         self.buoyancy = bool(buoyancy)
         self.rho_w, self.mu = float(rho_w), float(mu)
         self.force_scale = float(force_scale)
@@ -259,6 +266,16 @@ class FluidForces:
             f = np.asarray(law(ctx), dtype=float)
         if f.shape != (len(dyn), 3):
             raise ValueError(f"drag law returned shape {f.shape}, expected {(len(dyn), 3)}")
+        bad = ~np.isfinite(f).all(axis=1)
+        if bad.any():
+            # never hand YADE a NaN force: say which body and where
+            i = int(np.flatnonzero(bad)[0])
+            raise ValueError(
+                f"drag law {law if isinstance(law, str) else 'callable'!r} gave a non-finite "
+                f"force for {int(bad.sum())} sphere(s); first: row {int(dyn[i])} at "
+                f"{pos[dyn[i]].tolist()} m, force {f[i].tolist()} N (check the heads and "
+                "gradients of the flow provider)"
+            )
         if self.buoyancy:
             f = f + buoyancy_force(rd, self.gravity, self.rho_w)
         return self.force_scale * f if self.force_scale != 1.0 else f

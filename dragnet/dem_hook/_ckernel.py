@@ -256,7 +256,14 @@ def threads(value=None) -> int:
 
 
 def box_sums(lib, y, r, large, centre, half, nthreads=None) -> np.ndarray:
-    """The 5 box sums of :func:`dragnet.dem_hook._features._box_sums` (single frame), (5, M)."""
+    """The 5 box sums of :func:`dragnet.dem_hook._features._box_sums` (single frame), (5, M).
+
+    An assembly whose particles leave empty gaps wider than any box's reach (a particle thrown
+    far from the packing, two separate packings) is summed group by group
+    (:func:`_independent_groups`): the kernel's cell grids span the bounding box of their
+    spheres with at most ~2 cells per sphere, so one distant particle would otherwise put
+    nearly all the others in one cell (100x slower at 64k particles, same values).
+    """
     y = np.ascontiguousarray(y, dtype=np.float64)
     r = np.ascontiguousarray(r, dtype=np.float64)
     lg = np.ascontiguousarray(large, dtype=np.uint8)
@@ -264,10 +271,93 @@ def box_sums(lib, y, r, large, centre, half, nthreads=None) -> np.ndarray:
     h = np.ascontiguousarray(half, dtype=np.float64)
     m = len(c)
     out = np.empty((5, m))
-    rc = lib.dn_box_sums(len(y), y, r, lg, m, c, h, out, threads(nthreads))
+    nt = threads(nthreads)
+    groups = _independent_groups(y, r, lg, c, h)
+    if groups is None:
+        _call_box_sums(lib, y, r, lg, c, h, out, nt)
+        return out
+    label = np.empty(len(y), dtype=np.int64)
+    local = np.empty(len(y), dtype=np.int64)
+    for g, idx in enumerate(groups):
+        label[idx] = g
+        local[idx] = np.arange(len(idx))
+    order = np.argsort(label[c], kind="stable")
+    bounds = np.searchsorted(label[c][order], np.arange(len(groups) + 1))
+    for g, idx in enumerate(groups):
+        boxes = order[bounds[g] : bounds[g + 1]]
+        if len(boxes) == 0:
+            continue
+        part = np.empty((5, len(boxes)))
+        _call_box_sums(
+            lib,
+            np.ascontiguousarray(y[idx]),
+            np.ascontiguousarray(r[idx]),
+            np.ascontiguousarray(lg[idx]),
+            np.ascontiguousarray(local[c[boxes]]),
+            np.ascontiguousarray(h[boxes]),
+            part,
+            nt,
+        )
+        out[:, boxes] = part
+    return out
+
+
+def _call_box_sums(lib, y, r, lg, c, h, out, nt) -> None:
+    rc = lib.dn_box_sums(len(y), y, r, lg, len(c), c, h, out, nt)
     if rc != 0:
         raise MemoryError("dragnet C kernel: out of memory")
-    return out
+
+
+def _grids_fit(y, r, lg, h) -> bool:
+    """Whether the kernel's grids (large and small spheres) fit cells as wide as a box's reach.
+
+    The kernel caps a grid at ``2 n + 64`` cells over its spheres' bounding box; while a
+    reach-wide cell fits under that cap, the cap does not coarsen the grid.
+    """
+    reach = (float(h.max()) if len(h) else 0.0) + (float(r.max()) if len(r) else 0.0)
+    if not reach > 0.0:
+        return True
+    for mask in (lg != 0, lg == 0):
+        n = int(mask.sum())
+        if n < 2:
+            continue
+        pts = y[mask]
+        ext = pts.max(axis=0) - pts.min(axis=0)
+        if np.prod(ext / reach + 1.0) > 2.0 * n + 64.0:
+            return False
+    return True
+
+
+def _independent_groups(y, r, lg, c, h):
+    """Particle groups that no box of one can reach into another, or None if one suffices.
+
+    A box centred on particle ``i`` meets sphere ``j`` only if their intervals
+    ``[y - e, y + e]`` overlap on every axis, with ``e`` the particle's radius or the half side
+    of its box, whichever is larger; a gap between the sorted intervals on any axis therefore
+    separates two groups exactly. Parts are split again (on every axis) until their grids fit
+    (:func:`_grids_fit`) or no gap is left.
+    """
+    if len(y) < 2 or _grids_fit(y, r, lg, h):
+        return None
+    e = r.copy()
+    np.maximum.at(e, c, h)
+    stack, done = [np.arange(len(y))], []
+    while stack:
+        idx = stack.pop()
+        if len(idx) < 2 or _grids_fit(y[idx], r[idx], lg[idx], h[np.isin(c, idx)]):
+            done.append(idx)
+            continue
+        for k in range(3):
+            lo, hi = y[idx, k] - e[idx], y[idx, k] + e[idx]
+            order = np.argsort(lo, kind="stable")
+            reach = np.maximum.accumulate(hi[order])
+            cuts = np.flatnonzero(lo[order][1:] > reach[:-1]) + 1
+            if len(cuts):
+                stack.extend(idx[part] for part in np.split(order, cuts))
+                break
+        else:
+            done.append(idx)  # sparse but connected: one group
+    return done if len(done) > 1 else None
 
 
 def release() -> None:

@@ -310,7 +310,9 @@ def box_sides(box_size, n: int, index: np.ndarray, ref_diameter: np.ndarray) -> 
         raise ValueError(f"box_size must be a scalar or have shape ({n},), got shape {b.shape}")
     bad = ~(np.isfinite(b) & (b > 0))
     if np.any(bad):
-        raise ValueError(f"box_size must be finite and > 0 m, got {float(b[bad][0])!r}")
+        k = int(np.flatnonzero(bad)[0])
+        where = f" for particle {int(index[k])}" if np.ndim(box_size) else ""
+        raise ValueError(f"box_size must be finite and > 0 m, got {float(b[k])!r}{where}")
     return b
 
 

@@ -216,7 +216,12 @@ def _prepare(centers, radii, lower, upper):
         bad = r[~(np.isfinite(r) & (r > 0))].ravel()[0]
         raise ValueError(f"radii must be finite and > 0 m, got {float(bad)!r}")
     if np.any(hi < lo):
-        raise ValueError("upper must be >= lower on every axis (box corners in m)")
+        lo_b, hi_b = np.broadcast_arrays(lo, hi)
+        i = np.unravel_index(int(np.argmax(hi_b < lo_b)), hi_b.shape)
+        raise ValueError(
+            f"upper must be >= lower on every axis (box corners in m); box {i[:-1]}: axis "
+            f"{i[-1]} has lower {float(lo_b[i])!r} > upper {float(hi_b[i])!r}"
+        )
     shape = np.broadcast_shapes(c.shape[:-1], r.shape, lo.shape[:-1], hi.shape[:-1])
     c = np.broadcast_to(c, shape + (3,)).reshape(-1, 3)
     r = np.broadcast_to(r, shape).reshape(-1)

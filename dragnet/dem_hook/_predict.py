@@ -169,7 +169,10 @@ def _check_model(model):
     lo = np.asarray(model.input_min, dtype=np.float64).reshape(-1)
     hi = np.asarray(model.input_max, dtype=np.float64).reshape(-1)
     if lo.shape != (len(names),) or hi.shape != (len(names),):
-        raise ValueError("model.input_min / input_max must have one entry per feature name")
+        raise ValueError(
+            f"model.input_min / input_max must have one entry per feature name "
+            f"({len(names)}), got shapes {lo.shape} and {hi.shape}"
+        )
     ls = float(model.length_scale)
     if not (math.isfinite(ls) and ls > 0):
         raise ValueError(f"model.length_scale={ls!r} must be finite and > 0 m")
@@ -333,6 +336,7 @@ def predict_drag(
         np.minimum(X, in_hi, out=X)
     else:
         use_net = ~row_bad
+    use_net &= live  # no gradient, no force: the network is not asked (nor counted)
     fallback = ~use_net & live  # particles without gradient get no force: nothing to check
     _check_surface(bv, si[fallback], r, rows=fallback)
     with np.errstate(divide="ignore", invalid="ignore"):  # rows without surface use the net

@@ -137,6 +137,11 @@ class DragCoupling:
         else:
             if fluid.get("gravity") is None:
                 newton = engine_of("NewtonIntegrator")
+                if newton is None:
+                    log.warning(
+                        "DragCoupling: no NewtonIntegrator in O.engines yet; buoyancy uses "
+                        "gravity (0, 0, -9.81) m/s² (pass gravity= to set it)"
+                    )
                 fluid["gravity"] = tuple(newton.gravity) if newton is not None else (0, 0, -9.81)
             self.forces = FluidForces(law, **fluid)
         law = self.forces.law
