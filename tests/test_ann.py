@@ -619,6 +619,15 @@ def test_cli_train_and_evaluate(tmp_path):
     assert (ev["same_data_as_training"], ev["same_cases_as_training"]) == (False, True)
 
 
+def test_a_missing_offset_column_is_named_as_the_file_lacks_it(tmp_path):
+    path = _write_csv(tmp_path / "d.csv", 10, 3)
+    rows = [r.split(",") for r in path.read_text().splitlines()]
+    k = rows[0].index("dx")
+    path.write_text("\n".join(",".join(r[:k] + r[k + 1 :]) for r in rows) + "\n")
+    with pytest.raises(ValueError, match=r"missing columns dx \(for abs_dx\)$"):
+        read_training_csv(path, features=FEATURES)
+
+
 def test_log_target_leaves_out_nonpositive_drags_and_says_so(tmp_path, caplog):
     from dragnet.ann import train_from_csv
 

@@ -596,6 +596,7 @@ def test_serial_and_two_ranks_agree(mpirun):
     ):
         assert key in rec, key
     assert rec["small_drag_normalized"] == pytest.approx(rec["small_drag"] / 1e-4, rel=1e-12)
+    assert (rec["resolution"], rec["mirror"]) == ("coarse", "none")  # as a dataset CSV says
     small = next(f for f in rec["forces"] if f["name"] == "small")
     assert rec["small_drag"] == small["F"][1]
     assert rec["permeability"] == pytest.approx(1e-3 * rec["flux"] / L**2 * L / 1.0, rel=1e-12)

@@ -152,7 +152,9 @@ def read_training_csv(
         c for c in needed if c not in header and not (c in DERIVED and DERIVED[c][0] in header)
     ]
     if missing:
-        raise ValueError(f"{path}: missing columns {', '.join(missing)}")
+        # a derived input (abs_dx) is missing as its source column (dx): name that one
+        shown = [f"{DERIVED[c][0]} (for {c})" if c in DERIVED else c for c in missing]
+        raise ValueError(f"{path}: missing columns {', '.join(shown)}")
     X, y, ids, pack, cols, lengths = [], [], [], [], {c: [] for c in extra if c in header}, []
     skipped = 0
     for line, row in lines:

@@ -68,13 +68,29 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def _setup_logging(verbose: int) -> None:
-    if verbose <= 0:
-        return
-    level = logging.INFO if verbose == 1 else logging.DEBUG
-    logging.basicConfig(
-        level=level, stream=sys.stderr, format="%(asctime)s %(levelname)s %(name)s: %(message)s"
-    )
-    logging.getLogger().setLevel(level)
+    """One stderr handler on the root logger, its level set by ``-v``.
+
+    The level sits on the handler, not only on the root logger: the JIT compilation of a form
+    (ffcx through cffi and distutils) lowers the root logger's level to INFO while it runs and
+    ffcx adds a handler of its own, which printed the compiler's command lines on the first
+    solve of a form. With this handler in place first, that handler is never added.
+    """
+    level = logging.WARNING if verbose <= 0 else logging.INFO if verbose == 1 else logging.DEBUG
+    fmt = "%(message)s" if verbose <= 0 else "%(asctime)s %(levelname)s %(name)s: %(message)s"
+    root = logging.getLogger()
+    mine = [h for h in root.handlers if getattr(h, "_dragnet_cli", False)]
+    if not mine:
+        h = logging.StreamHandler(sys.stderr)
+        h._dragnet_cli = True
+        root.addHandler(h)
+        mine = [h]
+    for h in mine:
+        if h.stream is not sys.stderr:  # replaced since (an in-process caller capturing it)
+            h.setStream(sys.stderr)
+        h.setLevel(level)
+        h.setFormatter(logging.Formatter(fmt))
+    if verbose > 0:
+        root.setLevel(level)
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -157,7 +157,7 @@ def _cases(args):
         cases = grid_cases(args.grid, clearance=args.clearance)
     elif args.random is not None:
         if not args.packing:
-            raise ValueError("--random needs --packing SC|BCC|FCC")
+            raise ValueError("--random needs --packing SC|BCC|FCC|all")
         if args.packing == "all":
             cases = []
             for i, pk in enumerate(("SC", "BCC", "FCC")):

@@ -59,12 +59,13 @@ def register(subparsers) -> argparse.ArgumentParser:
     return p
 
 
-def result_record(res, cell) -> dict:
+def result_record(res, cell, resolution=None) -> dict:
     """The JSON record of a :class:`~dragnet.stokes.StokesResult` (keys of the CLI contract)."""
     rec = cell_record(cell)
     rec.update(
         mode=res.params.mode,
-        mirror=list(res.mirror),
+        resolution=resolution,
+        mirror=res.mirror_label,  # as the dataset CSVs write it: none, x, z or xz
         forces=[
             {
                 "name": f.name,
@@ -116,7 +117,7 @@ def run(args: argparse.Namespace) -> int:
 
         progress(f"meshing the {cell.packing} cell at {args.resolution} resolution ...")
         res = solve(cell, args.resolution, params, progress=progress)
-        rec = result_record(res, cell)
+        rec = result_record(res, cell, args.resolution)
     if not is_root():
         return 0
     if args.json:
