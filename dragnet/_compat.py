@@ -7,6 +7,8 @@
 | numpy | 1.24 | 2.2 |
 | torch | 1.13 | 2.6 |
 
+(Debian package versions; Debian 12's gmsh 4.8.4 reports ``gmsh.__version__ == "4.8.0"``.)
+
 Science code imports helpers from here instead of testing versions itself. Heavy modules are
 imported inside the functions, so importing this module is cheap.
 """

@@ -295,6 +295,12 @@ def test_iterative_solver_reproduces_direct_forces_with_few_iterations(coarse_re
         np.testing.assert_allclose(fi.F, fd.F, rtol=1e-6, atol=1e-6 * abs(fd.F[1]))
     assert res.small_drag_normalized == pytest.approx(ref.small_drag_normalized, rel=1e-6)
     assert res.balance_error_variational < 1e-7
+    # an outlet pressure of 1e6 ΔP (1 atm against a 0.1 Pa drop) loosens neither the stopping
+    # test nor the residual check: the solve is made with the datum 0, then shifted
+    hi = solve_mesh(cm, StokesParams(solver="iterative", p_out=1e6))
+    assert hi.small_drag_normalized == pytest.approx(res.small_drag_normalized, rel=1e-8)
+    assert hi.flux == pytest.approx(res.flux, rel=1e-8) and hi.solver.residual < 1e-9
+    assert hi.balance_error_variational < 1e-7
     coarser = mesh_cell(UnitCell.from_params("BCC", **CASES["BCC"]), MeshParams(scale=2.5))
     res_c = solve_mesh(coarser, StokesParams(solver="iterative"))
     assert res.n_dofs > 2 * res_c.n_dofs
@@ -498,11 +504,22 @@ def test_analyse_levels_uses_effective_ratios_and_gci():
     for lv, x in zip(st.levels, h, strict=True):
         assert lv.error_estimate == pytest.approx(40.0 * x**2, rel=1e-9)
         assert lv.gci == pytest.approx(1.25 * lv.error_estimate)
-    # the two finest alike: flat, the finest is the estimate, the order an assumed one
+    # the two finest alike: flat, the finest is the extrapolation, the order an assumed
+    # one, and no level claims an error estimate (a tie is likelier cancelling errors)
     same = dataclasses.replace(levels[2], drag=levels[1].drag)
     flat = analyse_levels([*levels[:2], same])
     assert flat.behaviour == "flat" and flat.assumed_order and flat.safety_factor == 3.0
-    assert flat.extrapolated == levels[1].drag and flat.levels[2].error_estimate == 0.0
+    assert flat.extrapolated == levels[1].drag
+    assert all(math.isnan(lv.error_estimate) and math.isnan(lv.gci) for lv in flat.levels)
+    # unequal ratios: order 2 with e1 / e2 < 1 is converging, not "diverging"
+    uneq = [
+        dataclasses.replace(lv, drag=2.0 * (1 + 40.0 * hh**2))
+        for lv, hh in zip(levels, (1.0, 1 / 1.05, 1 / (1.05 * 1.3)), strict=True)
+    ]
+    st = analyse_levels(uneq, ratios=(1.05, 1.3))
+    e1, e2 = uneq[0].drag - uneq[1].drag, uneq[1].drag - uneq[2].drag
+    assert abs(e1) < abs(e2) and st.order == pytest.approx(2, rel=1e-9)
+    assert st.behaviour == "converging"
     with pytest.raises(ValueError, match="finer and finer"):
         analyse_levels(levels[::-1])
     # bad input named (not a ZeroDivisionError, nor a silent "diverging" order from a NaN)
@@ -607,7 +624,15 @@ def test_serial_and_two_ranks_agree(mpirun):
     for f, g in zip(rec["forces"], serial.forces, strict=True):
         assert f["name"] == g.name
         np.testing.assert_allclose(f["F"], g.F, rtol=1e-6, atol=1e-6 * abs(g.F[1]))
+        np.testing.assert_allclose(f["F_surface"], g.F_surface, rtol=1e-6, atol=1e-6 * abs(g.F[1]))
+        assert f["cut_correction"] == pytest.approx(g.cut_correction, rel=1e-9, abs=1e-15)
     assert rec["flux"] == pytest.approx(serial.flux, rel=1e-6)
+    # the quantities a rank-0-only sum would get wrong: integrals over the whole mesh
+    assert rec["porosity"] == pytest.approx(serial.porosity, rel=1e-9)
+    assert rec["balance_error"] == pytest.approx(serial.balance_error, rel=1e-6, abs=1e-9)
+    assert rec["balance_error_faces"] == pytest.approx(serial.balance_error_faces, abs=1e-9)
+    for name, F in serial.face_forces.items():
+        np.testing.assert_allclose(rec["face_forces"][name], F, rtol=1e-6, atol=1e-9 * L**2)
 
 
 def _sc_array(c):

@@ -98,9 +98,10 @@ class ConvergenceStudy:
         their cell counts, or those given to :func:`analyse_levels` (nominal ones of a
         ``refine="skeleton"`` study).
     behaviour : str
-        ``"converging"`` (monotone, shrinking differences), ``"diverging"`` (monotone,
-        growing differences), ``"oscillating"`` (the differences change sign) or ``"flat"``
-        (a zero difference).
+        ``"converging"`` (monotone differences, observed order > 0), ``"diverging"``
+        (monotone, order <= 0), ``"oscillating"`` (the differences change sign) or ``"flat"``
+        (a zero difference: more likely cancelling errors than none, so the levels' error
+        estimates are NaN).
     safety_factor : float
         GCI safety factor used (1.25 or 3).
     """
@@ -225,7 +226,9 @@ def _extrapolate(f1, f2, f3, r1, r2, fb, lo, hi):
     else:
         p = _observed_order(e1, e2, r1, r2)
         pe = min(max(p, lo), hi)
-        behaviour = "converging" if abs(e2) < abs(e1) else "diverging"
+        # by the order, not by |e2| < |e1|: with unequal ratios a converging sequence
+        # (p > 0) can have e1 / e2 < 1 (it needs only e1 / e2 > ln r1 / ln r2)
+        behaviour = "converging" if p > 0 else "diverging"
     return p, pe, behaviour, f3 + (f3 - f2) / (r2**pe - 1.0)
 
 
@@ -256,7 +259,8 @@ def analyse_levels(
     fs = SAFETY_ASSUMED if assumed else SAFETY_OBSERVED
     out = []
     for x in lv:
-        err = abs(x.drag - f_inf) / abs(f_inf) if f_inf != 0 else float("nan")
+        flat = behaviour == "flat"  # a tie estimates nothing (it would claim zero error)
+        err = abs(x.drag - f_inf) / abs(f_inf) if f_inf != 0 and not flat else float("nan")
         d = {k: getattr(x, k) for k in x.__dataclass_fields__}
         d.update(error_estimate=err, gci=fs * err)
         out.append(ConvergenceLevel(**d))

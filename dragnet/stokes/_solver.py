@@ -158,8 +158,12 @@ def solve_mesh(
         L_u = ufl.inner(f, v) * dx
         a_pp = zero_q * p * q * dx  # gives the pressure slave rows a diagonal
     else:
-        p_in = fem.Constant(msh, PETSc.ScalarType(dp + params.p_out))
-        p_out = fem.Constant(msh, PETSc.ScalarType(params.p_out))
+        # solved with the outlet at 0 and the pressure shifted by p_out afterwards: a uniform
+        # pressure is an exact discrete equilibrium (the exact quadratures below), and a large
+        # datum in the right-hand side would loosen the solver's tolerance and the residual
+        # check, both relative to |b|, by p_out / dp
+        p_in = fem.Constant(msh, PETSc.ScalarType(dp))
+        p_out = fem.Constant(msh, PETSc.ScalarType(0.0))
         # degree 4: exact for p·(v·n) ds on facets with curved (in-plane) edges, matching the
         # exact volume term above
         ds4 = ufl.Measure("ds", domain=msh, subdomain_data=ft, metadata={"quadrature_degree": 4})
@@ -193,6 +197,10 @@ def solve_mesh(
     uh, ph, info, t_asm, t_solve = _solve_linear(
         a_form, L_form, a, bcs, V, Q, mu, dx, kind, params, mpcs
     )
+    if not periodic and params.p_out != 0.0:
+        ph.x.array[:] += params.p_out  # the datum (see p_in, p_out above), ghosts included
+        p_in.value = dp + params.p_out
+        p_out.value = params.p_out
     t1 = time.perf_counter()
 
     # --- forces -----------------------------------------------------------------------------
