@@ -210,9 +210,12 @@ def solve_mesh(
     from dolfinx.fem.petsc import assemble_vector
 
     r = assemble_vector(R)
-    r.ghostUpdate(addv=PETSc.InsertMode.ADD, mode=PETSc.ScatterMode.REVERSE)
     n_own = V.dofmap.index_map.size_local
-    r_own = r.array_r.reshape(-1, 3)[:n_own]
+    try:
+        r.ghostUpdate(addv=PETSc.InsertMode.ADD, mode=PETSc.ScatterMode.REVERSE)
+        r_own = r.array_r.reshape(-1, 3)[:n_own].copy()
+    finally:
+        r.destroy()  # the numpy copy is all that is used below
     # each wall dof belongs to one sphere; dofs on the rim shared by two necks are split
     dofsets = {}
     count = np.zeros(n_own)
@@ -241,7 +244,6 @@ def solve_mesh(
         d = dofsets[name]
         local = (r_use[d] / count[d, None]).sum(axis=0)
         F_var[name] = force_from_residual(comm.allreduce(local, op=MPI.SUM))
-    r.destroy()
 
     def surf(expr, tag):
         return comm.allreduce(fem.assemble_scalar(fem.form(expr * ds(tag))), op=MPI.SUM)
