@@ -195,6 +195,11 @@ def test_demo_runs_the_chain(tmp_path):
             "too close to face 'x0'",
         ),
         (["demo", "--seed", "-1"], "--seed=-1 must be in"),
+        (
+            ["generate", "--random", "2", "--packing", "SC", "--clearance", "-1", "--out", "x"],
+            "--clearance=-1.0 must be a finite number >= 0 m",
+        ),
+        (["generate", "--random", "2", "--out", "x"], "--random needs --packing SC|BCC|FCC|all"),
     ],
     ids=[
         "negative-d",
@@ -207,6 +212,8 @@ def test_demo_runs_the_chain(tmp_path):
         "demo-cases",
         "face-clearance",
         "demo-seed",
+        "generate-clearance",
+        "random-packing",
     ],
 )
 def test_bad_input_exits_2_with_one_line(args, needle):

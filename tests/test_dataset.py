@@ -6,6 +6,7 @@ The solves use the coarse mesh and two BCC cells with d = 1–1.2 mm (a few seco
 import contextlib
 import csv
 import json
+import logging
 import math
 import os
 import shutil
@@ -616,6 +617,41 @@ def test_a_record_of_another_pressure_drop_or_viscosity_is_not_trusted(tmp_path)
     assert Sweep(out, cases, **kw).status().counts["other_settings"] == 2
 
 
+def test_other_custom_mesh_settings_or_another_stack_are_not_mixed_in_silently(tmp_path, caplog):
+    from dragnet.dataset._sweep import stack_versions
+    from dragnet.unitcells import MeshParams
+
+    cases = [_case("SC", 1e-3, 0.005, 0.005, 0.005)]
+    out = tmp_path / "s"
+    kw = dict(clearance=CLEARANCE, progress=False)
+    Sweep(out, cases, resolution=MeshParams(scale=1.7), **kw)._check_manifest()
+    man = json.loads((out / "sweep.json").read_text())
+    assert man["stack"] == stack_versions() and set(man["stack"]) == {"dolfinx", "gmsh", "petsc"}
+    # two custom settings are two datasets: refused, as another named resolution is
+    with pytest.raises(ValueError, match="other custom mesh settings"):
+        Sweep(out, cases, resolution=MeshParams(scale=1.5), **kw).status()
+    # a folder started on another stack: said on resume
+    man["stack"] = dict(man["stack"], gmsh="4.7")
+    (out / "sweep.json").write_text(json.dumps(man))
+    with caplog.at_level(logging.WARNING, logger="dragnet.dataset"):
+        Sweep(out, cases, resolution=MeshParams(scale=1.7), **kw)._check_manifest()
+    assert "'gmsh': '4.7'" in caplog.text and "this run uses" in caplog.text
+    # and a consolidation of records of two stacks says so too
+    import dataclasses
+
+    mp = dataclasses.asdict(MeshParams(scale=1.7))
+    more = [_case("SC", 1e-3, 0.005, 0.005, 0.001 * k) for k in (6, 7)]
+    for c, gmsh in zip(more, ("4.8.4", "4.13.1"), strict=True):
+        rec = _fake_ok_record(c.case_id, "custom", mp)
+        rec.update(packing="SC", x=c.x, y=c.y, z=c.z, clearance=CLEARANCE, mode="cell")
+        rec["versions"] = json.dumps({"dolfinx": "0.5.2", "gmsh": gmsh, "petsc": "3.18.5"})
+        write_record(out / "records", rec)
+    caplog.clear()
+    with caplog.at_level(logging.WARNING, logger="dragnet.dataset"):
+        consolidate(out)
+    assert "the SC records were made with 2 different settings" in caplog.text
+
+
 def test_status_counts_every_record_state_without_solving(tmp_path):
     import dataclasses
 
@@ -780,9 +816,9 @@ def test_a_reflect_sweep_solves_one_cell_of_each_orbit(tmp_path):
     cases = [a, b, c, d, e, f, g]
     st = Sweep(out, cases, reflect=True, **kw).status()
     # a and b both to run: a is solved, b imaged after it; d is the image of the ok c; e is
-    # its own image; f failed, so its image g is solved
-    assert (st.to_run, st.to_reflect) == (3, 2) and st.estimated_s == pytest.approx(3 * 30.0)
-    assert "3 to run and 2 to image" in st.format()
+    # its own image; f failed, so its image g is solved, and f (skipped as a solve) imaged
+    assert (st.to_run, st.to_reflect) == (3, 3) and st.estimated_s == pytest.approx(3 * 30.0)
+    assert "3 to run and 3 to image" in st.format()
     plain = Sweep(out, cases, **kw).status()
     assert (plain.to_run, plain.to_reflect) == (5, 0)
     # a whole orbit: one solve for four cells
@@ -1062,6 +1098,10 @@ def test_run_case_with_a_non_finite_solution_is_a_failed_record(monkeypatch):
     assert rec["error"].startswith("FloatingPointError: non-finite fem_drag=nan, fem_fy=nan")
     assert "balance_error=nan" in rec["error"] and rec["fem_drag"] is None
     assert rec["mirror"] is None  # no solve to speak of
+    # every solver column empty, as data/README.md says of a failed record
+    for k in ("flux", "permeability", "n_cells", "n_dofs", "iterations", "residual"):
+        assert rec[k] is None, k
+    assert rec["balance_error_variational"] is None and rec["porosity_mesh"] is None
     json.dumps(rec, allow_nan=False)
 
 

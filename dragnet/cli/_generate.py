@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import contextlib
 import logging
+import math
 import sys
 from pathlib import Path
 
@@ -230,6 +231,9 @@ def _terminate_as_interrupt():
 
 def _check_args(args) -> None:
     """Conflicting options and unusable paths, before anything is read or solved."""
+    if not (math.isfinite(args.clearance) and args.clearance >= 0):
+        # before the cases are built: else every placement is reported invalid first
+        raise ValueError(f"--clearance={args.clearance} must be a finite number >= 0 m")
     if args.consolidate_only and args.status:
         raise ValueError(
             "--status and --consolidate-only exclude each other (--status writes "

@@ -14,7 +14,13 @@ from dragnet.unitcells import RESOLUTIONS
 
 from ._record import atomic_write_bytes, record_settings
 from ._schema import COLUMNS, SCHEMA
-from ._sweep import MANIFEST_NAME, _recompute_reason, _stored_mesh_params, scan_records
+from ._sweep import (
+    MANIFEST_NAME,
+    _recompute_reason,
+    _stored_mesh_params,
+    scan_records,
+    stack_versions,
+)
 
 __all__ = ["consolidate", "Consolidation", "read_dataset_csv"]
 
@@ -171,13 +177,13 @@ def _warn_mixed(rows: list[dict], out_dir: Path) -> None:
         # compared as they mesh this packing (a factor for another packing changes nothing)
         mesh = repr(mp.for_packing(r["packing"])) if mp is not None else r.get("mesh_params")
         key = (r.get("resolution"), mesh, r.get("clearance"), r.get("mode"))
-        key += (r.get("dp"), r.get("mu"))
+        key += (r.get("dp"), r.get("mu"), tuple(stack_versions(r.get("versions")).items()))
         settings.setdefault(r.get("packing"), {}).setdefault(key, []).append(r["case_id"])
     for pk, by in settings.items():
         if len(by) > 1:
             log.warning(
                 "%s: the %s records were made with %d different settings (resolution, mesh, "
-                "clearance, mode, dp, mu); see their columns",
+                "clearance, mode, dp, mu, dolfinx/gmsh/PETSc major.minor); see their columns",
                 out_dir,
                 pk,
                 len(by),
@@ -253,7 +259,10 @@ def consolidate(
 
 
 def read_dataset_csv(csv_path: str | os.PathLike) -> list[dict]:
-    """Read a consolidated CSV back, with values typed by :data:`SCHEMA` (empty -> None)."""
+    """Read a consolidated CSV back, with values typed by :data:`SCHEMA`.
+
+    An empty number or flag reads as None; a text column stays a str (``""`` when empty).
+    """
     conv = {"str": str, "float": float, "int": int}
     out = []
     with open(csv_path, newline="", encoding="utf-8") as f:

@@ -191,6 +191,7 @@ def run_case(
     t0 = time.perf_counter()
     rec = _blank(case, resolution, clearance, mode)
     rec["started"] = started
+    solved = {}  # the solver columns, once the solve has given them
     try:
         from mpi4py import MPI
 
@@ -207,7 +208,7 @@ def run_case(
         rec.update(cell.features())
         res = solve(cell, resolution, params, comm=comm or MPI.COMM_SELF)
         small = res.force("small")
-        rec.update(
+        solved = dict(
             porosity_mesh=res.porosity,
             fem_drag=res.small_drag_normalized,
             fem_drag_surface=res.small_drag_surface_normalized,
@@ -216,6 +217,9 @@ def run_case(
             fem_fz=small.F[2],
             **res.diagnostics(),
             mirror=res.mirror_label,
+        )
+        rec.update(
+            solved,
             mesh_params=_json_str(res.mesh_params),
             versions=_json_str(res.versions or {}),
             status="ok",
@@ -245,15 +249,11 @@ def run_case(
             error=" ".join(f"{type(err).__name__}: {err}".split()),
             traceback=traceback.format_exc(limit=20),
         )
-        for k in (
-            "porosity_mesh",
-            "fem_drag",
-            "fem_drag_surface",
-            "fem_fx",
-            "fem_fy",
-            "fem_fz",
-            "mirror",
-        ):
+        # a failed record has empty solver columns (data/README.md): whatever the solve set
+        # before the failure was found goes (its mesh settings and versions stay: the attempt)
+        for k in ("porosity_mesh", "fem_drag", "fem_drag_surface", "fem_fx", "fem_fy", "fem_fz"):
+            rec[k] = None
+        for k in solved:
             rec[k] = None
     rec["wall_time_s"] = time.perf_counter() - t0
     rec["finished"] = _now()

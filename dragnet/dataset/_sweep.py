@@ -602,6 +602,22 @@ class Sweep:
                 )
             mp = mesh_params_dict(self.resolution)
             theirs_mp = _with_defaults(old.get("mesh_params"))
+            if theirs_mp is not None and theirs_mp != mp and mine["resolution"] == "custom":
+                # a named resolution whose settings changed is that resolution, updated; two
+                # custom settings are two datasets (resuming would recompute every record)
+                raise ValueError(
+                    f"{self.out_dir} holds a dataset of other custom mesh settings "
+                    f"(dataset, this run): {theirs_mp} -> {mp}; use another --out"
+                )
+            stack, theirs_stack = stack_versions(), old.get("stack")
+            if warn and theirs_stack and theirs_stack != stack:
+                log.warning(
+                    "%s was started with %s, this run uses %s: its records keep theirs (the "
+                    "versions column), new ones may mesh and solve slightly differently",
+                    self.out_dir,
+                    theirs_stack,
+                    stack,
+                )
             if theirs_mp is not None and theirs_mp != mp:
                 if warn:
                     log.warning(
@@ -631,6 +647,7 @@ class Sweep:
             mine,
             mesh_params=mesh_params_dict(self.resolution),
             created=datetime.now(UTC).isoformat(timespec="seconds"),
+            stack=stack_versions(),
         )
         from dragnet import __version__
 
@@ -803,7 +820,6 @@ class Sweep:
             elif state != "other_case" and (state != "failed" or self.retry_failed):
                 todo.append(case)
         # a run stops on records of other placements: they are not counted as to run
-        n_todo = len(todo)
         todo, now, later = self._reflection_plan(todo, mine)
         to_run = len(todo)
         med = {k: float(statistics.median(v)) for k, v in times.items()}
@@ -821,7 +837,8 @@ class Sweep:
             counts,
             mirror,
             est,
-            to_reflect=n_todo - to_run,
+            # the images a run writes: of the cases to run, and of failed ones it skips
+            to_reflect=len(now) + sum(len(v) for v in later.values()),
             reflected=reflected,
         )
 
@@ -1000,6 +1017,8 @@ class Sweep:
                     return
                 write_record(self.records_dir, rec)
                 summary.reflected += 1
+                if rec["case_id"] in failed_ids:  # skipped as a solve, but now an image
+                    summary.skipped_failed -= 1
                 failed_ids.discard(rec["case_id"])
                 log.info(
                     "ok %s: %s image of %s", rec["case_id"], rec["reflection"], source["case_id"]
@@ -1178,6 +1197,46 @@ def _meshed_alike(rec: dict, packing: str, resolution: str | MeshParams) -> bool
         return False
     mine = RESOLUTIONS[resolution] if isinstance(resolution, str) else resolution
     return stored.for_packing(packing) == mine.for_packing(packing)
+
+
+#: The libraries whose version changes a mesh or a solve (compared as major.minor).
+STACK = ("dolfinx", "gmsh", "petsc")
+
+
+def stack_versions(versions=None) -> dict[str, str]:
+    """``{"dolfinx": "0.5", "gmsh": "4.8", "petsc": "3.18"}``: major.minor of :data:`STACK`.
+
+    ``versions`` is a record's ``versions`` (a dict or its JSON text); None: those installed,
+    read without importing them (importing petsc4py or dolfinx in the master of an MPI
+    executor would initialise PETSc on a communicator whose other ranks never join: a hang).
+    """
+    if versions is None:
+        versions = _installed_stack()
+    elif isinstance(versions, str):
+        try:
+            versions = json.loads(versions) if versions else {}
+        except json.JSONDecodeError:
+            versions = {}
+    return {k: ".".join(str(versions[k]).split(".")[:2]) for k in STACK if k in versions}
+
+
+def _installed_stack() -> dict[str, str]:
+    """Versions of :data:`STACK` from the installed metadata and files, no import."""
+    import importlib.metadata
+    import importlib.util
+    import re
+
+    out = {}
+    for key, dist in (("dolfinx", "fenics-dolfinx"), ("petsc", "petsc4py")):
+        with contextlib.suppress(importlib.metadata.PackageNotFoundError):
+            out[key] = importlib.metadata.version(dist)  # petsc4py X.Y matches PETSc X.Y
+    with contextlib.suppress(Exception):
+        spec = importlib.util.find_spec("gmsh")  # a top-level module: not imported
+        text = Path(spec.origin).read_text(errors="replace") if spec and spec.origin else ""
+        m = re.search(r'GMSH_API_VERSION\s*=\s*"([0-9][0-9.]*)"', text)
+        if m:
+            out["gmsh"] = m.group(1)
+    return out
 
 
 def _stored_mesh_params(mesh_params) -> MeshParams | None:

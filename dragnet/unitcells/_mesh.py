@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import logging
 import os
 import shutil
@@ -100,6 +101,10 @@ class CellMesh:
         if comm.rank == 0:
             if not failure:
                 try:
+                    # the old .xdmf goes first: a crash between the moves leaves no .xdmf
+                    # (nothing that looks complete), never a new .h5 beside an old .xdmf
+                    with contextlib.suppress(FileNotFoundError):
+                        os.unlink(path)
                     os.replace(tmp.with_suffix(".h5"), path.with_suffix(".h5"))
                     os.replace(tmp, path)
                 except OSError as e:
