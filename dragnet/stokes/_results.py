@@ -150,7 +150,10 @@ class SphereForce:
     name : str
         Physical-group name.
     F : tuple of float
-        Force [N] by the variational (residual) form, incl. the cut correction.
+        Force [N] by the variational (residual) form, incl. the cut correction. For a piece
+        open on a cell face, the x and z components include the reaction of that face's
+        constraint at the piece's rim nodes (an O(h) term that depends on ``p_out``); they
+        cancel between the pieces of a whole physical sphere and never enter F_y.
     F_surface : tuple of float
         Force [N] by the raw surface integral of σ·n, incl. the cut correction (diagnostic).
     cut_correction : float
