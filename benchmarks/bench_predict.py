@@ -8,7 +8,9 @@ particle). The network is the default model if one is shipped, otherwise a rando
 DragModel with the same cost. Each size is timed ``--repeat`` times for each thread count of
 the C kernel (``--threads``, default 1 and the default count); the run with the least wall time
 is reported, so run it on an otherwise idle machine. The last line of each count repeats the
-largest size with ``targets`` = the small particles (a fixed skeleton: no large-particle boxes).
+largest size with ``targets`` = the small particles (a fixed skeleton: no large-particle boxes),
+and "far" the largest size with one more fine 500 m away (it must cost nothing: the C kernel
+sums groups separated by empty gaps apart).
 
     OMP_NUM_THREADS=1 .venv/bin/python benchmarks/bench_predict.py [--sizes 1000 10000 100000]
         [--threads 1 2] [--out FILE]
@@ -120,7 +122,9 @@ def run(
     rows = []
     for n in sizes:
         x, r = assembly(n, fines_per_pore)
-        tg = None if targets == "all" else np.flatnonzero(r < 0.5 * r.max())
+        if targets == "far":  # one more fine 500 m away (a particle thrown out of the packing)
+            x, r = np.vstack([x, [[500.0, 300.0, 0.0]]]), np.r_[r, r.min()]
+        tg = None if targets in ("all", "far") else np.flatnonzero(r < 0.5 * r.max())
         best = None
         for _ in range(repeat):
             t, c = time.perf_counter(), time.process_time()
@@ -191,6 +195,9 @@ def main(argv=None) -> int:
         rows += run(args.sizes, args.repeat, args.fines_per_pore, model, threads=t)
         rows += run(
             args.sizes[-1:], args.repeat, args.fines_per_pore, model, targets="small", threads=t
+        )
+        rows += run(
+            args.sizes[-1:], args.repeat, args.fines_per_pore, model, targets="far", threads=t
         )
     lines = [
         "$ " + " ".join([os.path.relpath(sys.executable), *sys.argv]),
