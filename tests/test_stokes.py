@@ -298,7 +298,9 @@ def test_iterative_solver_reproduces_direct_forces_with_few_iterations(coarse_re
     # an outlet pressure of 1e6 ΔP (1 atm against a 0.1 Pa drop) loosens neither the stopping
     # test nor the residual check: the solve is made with the datum 0, then shifted
     hi = solve_mesh(cm, StokesParams(solver="iterative", p_out=1e6))
-    assert hi.small_drag_normalized == pytest.approx(res.small_drag_normalized, rel=1e-8)
+    # (the force residual then sums terms of p_out × areas that cancel to a drag share of
+    # 6e-3: round-off ~ 1e6 / 6e-3 × 2e-16 ≈ 4e-8; a datum left in the solve gave 1e-5)
+    assert hi.small_drag_normalized == pytest.approx(res.small_drag_normalized, rel=2e-7)
     assert hi.flux == pytest.approx(res.flux, rel=1e-8) and hi.solver.residual < 1e-9
     assert hi.balance_error_variational < 1e-7
     coarser = mesh_cell(UnitCell.from_params("BCC", **CASES["BCC"]), MeshParams(scale=2.5))
