@@ -60,9 +60,10 @@ class StokesParams:
     max_it : int
         Iteration cap of the iterative solver.
     direct_max_dofs : int
-        Threshold of ``auto``. Out of core, MUMPS stays the faster at the same memory up to
-        the largest ``production`` cells: on the FCC d = 0.1 mm case (426k unknowns) 48 s and
-        2.0 GB against the iterative solver's 92 s and 2.0 GB.
+        Threshold of ``auto``. Up to the FCC ``production`` cells (400-430k unknowns) MUMPS
+        out of core is about twice as fast at 1.4-1.5 GB; on the whole SC cells (540-670k) the
+        iterative solver takes 1.7-1.9 GB against MUMPS's 2.4-2.7 GB (546-573k) in ~1.2 times
+        its solve time (573k: 75 s against 62 s, 2026-12-22).
     out_of_core_dofs : int
         Above this many unknowns MUMPS keeps its factors on disk (out-of-core, ICNTL(22) = 1)
         in ``MUMPS_OOC_TMPDIR`` (default: :func:`tempfile.gettempdir`). The factors dominate
@@ -93,7 +94,7 @@ class StokesParams:
     solver: str = "auto"
     rtol: float = 2.0e-11
     max_it: int = 2000
-    direct_max_dofs: int = 600_000
+    direct_max_dofs: int = 450_000
     out_of_core_dofs: int = 150_000
     symmetry: bool = False
     symmetric_storage: bool = True

@@ -465,7 +465,9 @@ ITERATIVE_PREFIX = "dragnet_iterative_"
 ITERATIVE_DEFAULTS = {
     "ksp_type": "gmres",
     "ksp_pc_side": "right",
-    "ksp_gmres_restart": 150,
+    # 50 Krylov vectors, not 150: on a 573k-unknown SC cell 249 iterations instead of 218 in
+    # the same time, and 0.44 GB less (1.71 GB peak; benchmarks/results/bench_stokes.txt)
+    "ksp_gmres_restart": 50,
     "pc_type": "fieldsplit",
     "pc_fieldsplit_type": "schur",
     "pc_fieldsplit_schur_fact_type": "upper",
@@ -641,8 +643,13 @@ def _solve_linear(a_form, L_form, a_ufl, bcs, V, Q, mu, dx, kind, params, mpcs):
                 A.setOption(PETSc.Mat.Option.SYMMETRIC, True)
                 A.convert("sbaij")
         else:
-            P = fp.assemble_matrix_nest(a_p, bcs=bcs)
+            # P = [[A_uu, 0], [0, -Mp/μ]] shares A's viscous block (the same form and
+            # conditions): assembling it again held a second copy of the largest block
+            Mp = fp.assemble_matrix(a_p[1][1], bcs=bcs)
+            Mp.assemble()
+            P = PETSc.Mat().createNest([[A.getNestSubMatrix(0, 0), None], [None, Mp]], comm=comm)
             P.assemble()
+            Mp.destroy()  # the nest holds its own reference
             b = fp.assemble_vector_nest(L_form)
             fp.apply_lifting_nest(b, a_form, bcs=bcs)
             for bs in b.getNestSubVecs():
