@@ -19,6 +19,7 @@ import contextlib
 import ctypes
 import hashlib
 import logging
+import math
 import os
 import shlex
 import shutil
@@ -281,10 +282,12 @@ def box_sums(lib, y, r, large, centre, half, nthreads=None) -> np.ndarray:
     for g, idx in enumerate(groups):
         label[idx] = g
         local[idx] = np.arange(len(idx))
-    order = np.argsort(label[c], kind="stable")
-    bounds = np.searchsorted(label[c][order], np.arange(len(groups) + 1))
+    lab = label[c]
+    order = np.argsort(lab, kind="stable") if len(groups) > 8 else None
+    if order is not None:
+        bounds = np.searchsorted(lab[order], np.arange(len(groups) + 1))
     for g, idx in enumerate(groups):
-        boxes = order[bounds[g] : bounds[g + 1]]
+        boxes = order[bounds[g] : bounds[g + 1]] if order is not None else np.flatnonzero(lab == g)
         if len(boxes) == 0:
             continue
         part = np.empty((5, len(boxes)))
@@ -308,43 +311,54 @@ def _call_box_sums(lib, y, r, lg, c, h, out, nt) -> None:
         raise MemoryError("dragnet C kernel: out of memory")
 
 
-def _grids_fit(y, r, lg, h) -> bool:
+def _grids_fit(y, r, lg, hmax: float) -> bool:
     """Whether the kernel's grids (large and small spheres) fit cells as wide as a box's reach.
 
     The kernel caps a grid at ``2 n + 64`` cells over its spheres' bounding box; while a
-    reach-wide cell fits under that cap, the cap does not coarsen the grid.
+    reach-wide cell fits under that cap, the cap does not coarsen the grid. The bounding box
+    of all spheres is tried first (it holds both groups': one pass in the usual case).
     """
-    reach = (float(h.max()) if len(h) else 0.0) + (float(r.max()) if len(r) else 0.0)
+    if len(y) < 2:
+        return True
+    reach = hmax + float(r.max())
     if not reach > 0.0:
+        return True
+    n_large = int(np.count_nonzero(lg))
+    if _cells(y, reach) <= 2.0 * min(n_large, len(y) - n_large) + 64.0:
         return True
     for mask in (lg != 0, lg == 0):
         n = int(mask.sum())
-        if n < 2:
-            continue
-        pts = y[mask]
-        ext = pts.max(axis=0) - pts.min(axis=0)
-        if np.prod(ext / reach + 1.0) > 2.0 * n + 64.0:
+        if n >= 2 and _cells(y[mask], reach) > 2.0 * n + 64.0:
             return False
     return True
+
+
+def _cells(pts, w: float) -> float:
+    """Cells of side ``w`` over the bounding box of ``pts``.
+
+    Column by column: numpy's reduction over axis 0 of an (N, 3) array is ~7x slower.
+    """
+    return math.prod((pts[:, k].max() - pts[:, k].min()) / w + 1.0 for k in range(3))
 
 
 def _independent_groups(y, r, lg, c, h):
     """Particle groups that no box of one can reach into another, or None if one suffices.
 
     A box centred on particle ``i`` meets sphere ``j`` only if their intervals
-    ``[y - e, y + e]`` overlap on every axis, with ``e`` the particle's radius or the half side
-    of its box, whichever is larger; a gap between the sorted intervals on any axis therefore
-    separates two groups exactly. Parts are split again (on every axis) until their grids fit
-    (:func:`_grids_fit`) or no gap is left.
+    ``[y - e, y + e]`` overlap on every axis, with ``e`` the larger of a particle's radius and
+    the largest half side of any box (a bound of its own box's); a gap between the sorted
+    intervals on any axis therefore separates two groups exactly. Parts are split again (on
+    every axis) until their grids fit (:func:`_grids_fit`) or no gap is left; each keeps its
+    particles in their given order.
     """
-    if len(y) < 2 or _grids_fit(y, r, lg, h):
+    hmax = float(h.max()) if len(h) else 0.0
+    if len(y) < 2 or _grids_fit(y, r, lg, hmax):
         return None
-    e = r.copy()
-    np.maximum.at(e, c, h)
+    e = np.maximum(r, hmax)
     stack, done = [np.arange(len(y))], []
     while stack:
         idx = stack.pop()
-        if len(idx) < 2 or _grids_fit(y[idx], r[idx], lg[idx], h[np.isin(c, idx)]):
+        if len(idx) < 2 or _grids_fit(y[idx], r[idx], lg[idx], hmax):
             done.append(idx)
             continue
         for k in range(3):
@@ -353,7 +367,7 @@ def _independent_groups(y, r, lg, c, h):
             reach = np.maximum.accumulate(hi[order])
             cuts = np.flatnonzero(lo[order][1:] > reach[:-1]) + 1
             if len(cuts):
-                stack.extend(idx[part] for part in np.split(order, cuts))
+                stack.extend(idx[np.sort(part)] for part in np.split(order, cuts))
                 break
         else:
             done.append(idx)  # sparse but connected: one group
