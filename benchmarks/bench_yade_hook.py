@@ -40,10 +40,10 @@ spec.loader.exec_module(suff)
 from dragnet.coupling import MirrorImages, SeepageColumn
 from dragnet.dem_hook.yade import DragCoupling, import_yade
 y = import_yade(); O, u, w = y.O, y.utils, y.wrapper
-cfg = suff.Config(nx=3, ny=3)
-vol_fine = math.pi / 6 * cfg.d**3
-cfg.nz = max(2, math.ceil(n_fines * vol_fine / cfg.fines_fraction / (9 * cfg.D**3)))
-cfg.fines_fraction = n_fines * vol_fine / (9 * cfg.nz * cfg.D**3)
+base = suff.Config(nx=3, ny=3)  # frozen: the column is sized for n_fines, then rebuilt
+vol_fine = math.pi / 6 * base.d**3
+nz = max(2, math.ceil(n_fines * vol_fine / base.fines_fraction / (9 * base.D**3)))
+cfg = suff.Config(nx=3, ny=3, nz=nz, fines_fraction=n_fines * vol_fine / (9 * nz * base.D**3))
 L, H = 3 * cfg.D, cfg.nz * cfg.D
 i, j, k = np.meshgrid(np.arange(3), np.arange(3), np.arange(cfg.nz), indexing="ij")
 coarse = (np.column_stack([i.ravel(), j.ravel(), k.ravel()]) + 0.5) * cfg.D

@@ -40,9 +40,11 @@ def test_field_has_the_symmetries_of_the_cell(packing):
     along_x = np.swapaxes(f.u_hat[..., 1], 0, 1)
     wrong = asymmetry(along_x, np.swapaxes(f.fluid, 0, 1))
     assert wrong > 0.03 and wrong > 10 * f.provenance["asymmetry_u_y"]
-    # image cells get the same Faxén drag: (x, y, z) -> (z, y, x) and (x, L - y, z)
-    c = np.array([[0.0031, 0.0042, 0.0017], [0.0017, 0.0042, 0.0031], [0.0031, 0.0058, 0.0017]])
+    # image cells get the same Faxén drag: (x, y, z) -> (z, y, x) and (x, L - y, z), at a
+    # point in the fluid of all three packings (a point in the solid gave 0 everywhere)
+    c = np.array([[0.0053, 0.0006, 0.0011], [0.0011, 0.0006, 0.0053], [0.0053, 0.0094, 0.0011]])
     fx = faxen_drag(packing, 2e-4, c)
+    assert fx[0] > 0
     assert fx[0] == pytest.approx(fx[1], rel=1e-6) and fx[0] == pytest.approx(fx[2], rel=1e-6)
 
 
@@ -66,8 +68,17 @@ def test_faxen_scaling_and_errors():
     assert np.all(a > 0)
     with pytest.raises(ValueError, match="positive"):
         faxen_drag("SC", -1e-4, c)
-    with pytest.raises(ValueError, match="outside the cell"):
+    with pytest.raises(ValueError, match=r"not in the fluid of the SC cell.*\[0.02, 0.005"):
         faxen_drag("SC", 1e-4, [0.02, 0.005, 0.005])
+    # a centre in a large sphere (it interpolated to 0), or a sphere into one, is refused
+    with pytest.raises(ValueError, match=r"1 sphere\(s\) not in the fluid.*index 1"):
+        faxen_drag("SC", 1e-4, [[0.005, 0.005, 0.005], [0.0025, 0.0025, 0.0025]])
+    with pytest.raises(ValueError, match="not in the fluid"):
+        faxen_drag("SC", 5e-3, [0.005, 0.005, 0.005])
+    with pytest.raises(ValueError, match="L=0.0 must be a cell side"):
+        faxen_drag("SC", 1e-4, c, L=0.0)
+    with pytest.raises(ValueError, match=r"centers must have shape \(N, 3\)"):
+        faxen_drag("SC", 1e-4, [[0.005, 0.005]])
 
 
 def test_faxen_is_the_small_sphere_limit_of_fem():

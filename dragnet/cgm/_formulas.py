@@ -128,7 +128,9 @@ def cgm_v_drag(pressure_gradient, volume, porosity, *, vector: bool | None = Non
     volume : array_like
         Particle volume [m³].
     porosity : array_like
-        Porosity n of the REV, in [0, 1).
+        Porosity n of the REV, in [0, 1). It broadcasts with ``volume`` by numpy's rules
+        (trailing axes first): one porosity per REV for volumes of shape (M REVs, N particles)
+        has shape (M, 1); a (M,) array would line up with the particles when M = N.
     vector : bool, optional
         Whether ``pressure_gradient`` is a vector field (last axis of 3); inferred when
         unambiguous (see the module's ``_along``), required for 3 particles and 3 values.
@@ -136,6 +138,7 @@ def cgm_v_drag(pressure_gradient, volume, porosity, *, vector: bool | None = Non
     n = _check_porosity(porosity)
     gp = np.asarray(pressure_gradient, dtype=float)
     v = _measure("volume", volume, "m³")
+    _broadcastable(("volume", v), ("porosity", n))
     return -_along(gp, v / (1.0 - n), vector, "pressure_gradient")
 
 
@@ -158,9 +161,9 @@ def cgm_s_drag(
     area : array_like
         Particle surface A_p [m²] (full surface, see above).
     porosity : array_like
-        Porosity of the REV.
+        Porosity of the REV (broadcast with ``area`` as in :func:`cgm_v_drag`).
     specific_surface : array_like
-        S_s of the REV [m²/kg], > 0.
+        S_s of the REV [m²/kg], > 0 (broadcast likewise).
     rho_s : float
         Solid density [kg/m³], > 0.
     vector : bool, optional
@@ -171,7 +174,24 @@ def cgm_s_drag(
     rho_s = _positive("rho_s", rho_s, "kg/m³")
     ss = _measure("specific_surface", specific_surface, "m²/kg", positive=True)
     a = _measure("area", area, "m²")
+    _broadcastable(("area", a), ("porosity", n), ("specific_surface", ss))
     return -_along(gp, a / (rho_s * (1.0 - n) * ss), vector, "pressure_gradient")
+
+
+def _broadcastable(*named) -> None:
+    """Shapes that broadcast by numpy's rules (trailing axes first), else a ValueError.
+
+    A per-REV value for particles laid out as (M REVs, N particles) needs the shape (M, 1):
+    a (M,) array lines up with the particles' axis instead.
+    """
+    try:
+        np.broadcast_shapes(*(np.shape(a) for _, a in named))
+    except ValueError:
+        shapes = ", ".join(f"{k} {np.shape(a)}" for k, a in named)
+        raise ValueError(
+            f"{shapes} do not broadcast (numpy's rules, trailing axes first: one value per REV "
+            "for (M, N) particle arrays has shape (M, 1))"
+        ) from None
 
 
 def darcy_velocity(conductivity, head_gradient) -> np.ndarray:
@@ -255,6 +275,11 @@ def kozeny_carman_conductivity(
     The default therefore gives K = 8.3e-4 m/s for that layer, 38 % below the thesis's value:
     reproduce Chapters 3–4 with ``A = 10**0.5``. An ``A`` below 1 is most likely A_c passed
     for A (K 5–8 times too small) and is warned about.
+
+    The law is for packed beds (n up to about 0.5–0.6). It does not tend to Stokes' drag as
+    n → 1: for one sphere per REV, Darcy with this K gives F / (3πμdU) = 10 (1 − n) / n³,
+    which tends to 0 and is ~16 times below Hasimoto's dilute-array drag at a solid fraction
+    of 0.01.
 
     Parameters
     ----------

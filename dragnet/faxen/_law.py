@@ -41,11 +41,16 @@ def faxen_drag(packing, d, centers, L: float = 0.01, field=None) -> np.ndarray:
     ndarray, shape (N,)
         ``F_y / (dP L^2)``.
     """
+    from dragnet.unitcells import UnitCell
     from dragnet.unitcells._cell import _check_packing
 
     from ._field import load_field
 
+    if not (np.isfinite(L) and L > 0):
+        raise ValueError(f"L={L!r} must be a cell side > 0 m")
     c = np.atleast_2d(np.asarray(centers, dtype=float))
+    if c.ndim != 2 or c.shape[1] != 3:
+        raise ValueError(f"centers must have shape (N, 3) or (3,) in m, got {np.shape(centers)}")
     n = len(c)
     d = np.broadcast_to(np.asarray(d, dtype=float), (n,))
     if np.any(~np.isfinite(d)) or np.any(d <= 0):
@@ -60,7 +65,17 @@ def faxen_drag(packing, d, centers, L: float = 0.01, field=None) -> np.ndarray:
                 f"the given field is of {f.packing}, not of the packing {str(p)!r} asked"
             )
         s = f.L / L  # geometric scaling to the field's cell
-        u, lap = f.interpolate(c[sel] * s)
         ds = d[sel] * s
+        # in the fluid, clear of every large sphere and face: else the law means nothing (a
+        # centre in the solid interpolates to 0)
+        ok = UnitCell.from_params(str(p), L=f.L).valid_mask(c[sel] * s, ds / 2)
+        if not ok.all():
+            i = int(np.flatnonzero(sel)[np.flatnonzero(~ok)[0]])
+            raise ValueError(
+                f"{int((~ok).sum())} sphere(s) not in the fluid of the {p} cell (they overlap or "
+                f"touch a large sphere, or leave the cell); first: index {i}, centre "
+                f"{c[i].tolist()} m, d = {float(d[i])!r} m"
+            )
+        u, lap = f.interpolate(c[sel] * s)
         out[sel] = 3 * np.pi * ds * (u[:, 1] + ds**2 / 24 * lap[:, 1]) / f.L**2
     return out
