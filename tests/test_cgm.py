@@ -72,6 +72,12 @@ def test_scalar_or_vector_gradient_whatever_the_number_of_particles():
     assert darcy_total_drag(v, [1.0, 2.0, 3.0], 1e-3).shape == (3, 3)
 
 
+def test_per_rev_porosity_as_a_column_gives_each_rev_its_own():
+    n = np.array([0.2, 0.5, 0.8])
+    F = cgm_v_drag(-1.0, np.ones((3, 3)), n[:, None])
+    np.testing.assert_allclose(F, np.repeat(1.0 / (1.0 - n)[:, None], 3, axis=1), rtol=1e-15)
+
+
 def test_darcy_total_drag_is_pressure_drop_times_area():
     K, dh = 1e-3, 0.5  # head drop over a 1 cm column of section 1 cm²
     i = dh / L
@@ -120,6 +126,15 @@ def test_specific_surface_binary_matches_direct_sum():
         (lambda: cgm_v_drag([-1.0, -2.0], [1.0, 2.0], 0.4, vector=True), "last axis of 3"),
         (lambda: kozeny_carman_conductivity(0.4, 10.0, 2500.0, A=-1.0), "A = -1.0 must be > 0"),
         (lambda: kozeny_carman_conductivity(0.0, 10.0, 2500.0), r"in \(0, 1\).*got 0.0"),
+        # one porosity per REV for (M, N) volumes is (M, 1): a (M,) one is named, not mixed in
+        (
+            lambda: cgm_v_drag(-1.0, np.ones((3, 4)), [0.2, 0.5, 0.8]),
+            r"volume \(3, 4\), porosity \(3,\) do not broadcast.*\(M, 1\)",
+        ),
+        (
+            lambda: cgm_s_drag(-1.0, np.ones((2, 5)), 0.4, [10.0, 20.0], 2500.0),
+            r"area \(2, 5\), porosity \(\), specific_surface \(2,\) do not broadcast",
+        ),
     ],
 )
 def test_bad_inputs(call, match):
