@@ -55,15 +55,18 @@ def main(argv=None):
     ap.add_argument("--json", action="store_true")
     args = ap.parse_args(argv)
     env = dict(os.environ, OMP_NUM_THREADS="1", OPENBLAS_NUM_THREADS="1")
-    rows = []
+    rows, failed = [], []
     for packing, d, pos in CASES:
         arg = json.dumps([packing, d, pos, args.resolution, args.solver, args.symmetry])
-        # warm the form cache first so that JIT compilation is not counted
+        # (no warm-up run: the forms' JIT cache persists between processes, so only the first
+        # run on a fresh cache pays for compilation; run the bench twice there)
         out = subprocess.run(
             [sys.executable, "-c", _CHILD, arg], capture_output=True, text=True, env=env
         )
         if out.returncode:
             print(out.stderr[-2000:], file=sys.stderr)
+            failed.append(f"{packing} d={d:.1e}")
+            print(f"{packing:4s} d={d:.1e} FAILED (exit {out.returncode})", flush=True)
             continue
         rows.append(json.loads(out.stdout.strip().splitlines()[-1]))
         r = rows[-1]
@@ -82,9 +85,12 @@ def main(argv=None):
             f"peak memory max {max(r['peak_mb'] for r in rows):.0f} MB "
             f"(targets: median <= 10 s, peak <= 2048 MB)"
         )
+    if failed:  # a case killed (e.g. out of memory) must not vanish from the targets' line
+        print(f"{len(failed)} of {len(CASES)} cases FAILED: {', '.join(failed)}")
     if args.json:
         print(json.dumps(rows, indent=1))
+    return 1 if failed else 0
 
 
 if __name__ == "__main__":
-    main()
+    raise SystemExit(main())
