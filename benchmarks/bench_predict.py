@@ -9,8 +9,9 @@ DragModel with the same cost. Each size is timed ``--repeat`` times for each thr
 the C kernel (``--threads``, default 1 and the default count); the run with the least wall time
 is reported, so run it on an otherwise idle machine. The last line of each count repeats the
 largest size with ``targets`` = the small particles (a fixed skeleton: no large-particle boxes),
-and "far" the largest size with one more fine 500 m away (it must cost nothing: the C kernel
-sums groups separated by empty gaps apart).
+and "far" the largest size with one more fine 500 m away (the C kernel sums groups separated
+by empty gaps apart: the split costs ~17 ms at N = 1e5, where one grid over the whole bounding
+box cost seconds). The "small" rows divide all N by the time, though only the fines get forces.
 
     OMP_NUM_THREADS=1 .venv/bin/python benchmarks/bench_predict.py [--sizes 1000 10000 100000]
         [--threads 1 2] [--out FILE]

@@ -34,14 +34,15 @@ import pandas as pd  # noqa: E402
 from _nb import ROOT, figure_dir  # noqa: E402
 
 LAWS = ("cgm_v", "cgm_s", "network")
-work = Path(tempfile.mkdtemp(prefix="dragnet-suffusion-"))
+tmp = tempfile.TemporaryDirectory(prefix="dragnet-suffusion-")  # removed at the end
+work = Path(tmp.name)
 runs = {}
 for law in LAWS:
     out = work / law
     env = dict(os.environ, OMP_NUM_THREADS="1")
     cmd = [sys.executable, str(ROOT / "examples" / "suffusion_column.py"), "--demo"]
     cmd += ["--law", law, "--out", str(out), "--json", "--duration", "0.03"]
-    if law == "network":  # predict_drag costs ~1 s per update here: update less often
+    if law == "network":  # predict_drag costs far more per update than a CGM law: less often
         cmd += ["--every", "200"]
     res = subprocess.run(cmd, capture_output=True, text=True, env=env, timeout=900)
     assert res.returncode == 0, res.stderr[-2000:]
@@ -66,12 +67,13 @@ fig.savefig(figure_dir() / "suffusion_eroded_mass.png", dpi=120)
 
 # %% [markdown]
 # A caveat on the "network" curve. The shipped model is trained on the Table 5.1 grid, and
-# it saw one fine per unit cell. A box in this column holds about 90
-# fines, so its porosity and CGM shares lie outside that training range. `predict_drag` then
-# falls back (policy `"cgm_s"`) to the CGM-S share of each fine's own box. That is a local,
-# per-particle weighting, not the per-cell CGM-S law of the "cgm_s" curve. The network law
-# also updates every 200 steps instead of 10, because `predict_drag` costs about 1 s per
-# update here. The curves compare the coupling paths; they do not yet rank the drag laws.
+# it saw one fine per unit cell. A box in this column holds about 870 fines (3484 fines in
+# 864 mm³, a box of 216 mm³), so its porosity and CGM shares lie outside that training
+# range. `predict_drag` then falls back (policy `"cgm_s"`) to the CGM-S share of each fine's
+# own box. That is a local, per-particle weighting, not the per-cell CGM-S law of the
+# "cgm_s" curve. The network law also updates every 200 steps instead of 10, because
+# `predict_drag` (exact box measures over those fines) costs many times a CGM update. The
+# curves compare the coupling paths; they do not yet rank the drag laws.
 #
 # In numbers: the eroded fraction at the end of the run, and the bookkeeping of the fines'
 # mass. Eroded plus remaining must equal the initial mass at every output time, and erosion
@@ -87,3 +89,15 @@ for law, (summary, df) in runs.items():
     assert ((por > 0) & (por < 1)).all()
     frac = df.eroded_mass_kg.iloc[-1] / total.iloc[0]
     print(f"{law:8s} eroded fraction {frac:.3f}; final porosity per cell {np.round(por[-1], 3)}")
+
+# %% [markdown]
+# CGM-S gives each fine its surface share of the cell's drag, CGM-V its volume share: a fine
+# has more surface per volume than the skeleton, so CGM-S drives it harder and must erode
+# more in the same time.
+
+# %%
+frac = {
+    law: df.eroded_mass_kg.iloc[-1] / df.remaining_mass_kg.iloc[0] for law, (_, df) in runs.items()
+}
+assert frac["cgm_s"] > frac["cgm_v"], frac
+tmp.cleanup()
