@@ -64,15 +64,21 @@ if same_rows and same_build:
         np.testing.assert_allclose(wa, wb, rtol=1e-9, atol=1e-12)
         np.testing.assert_allclose(ba, bb, rtol=1e-9, atol=1e-12)
     print("retrained weights equal the shipped ones")
-elif same_rows:
+else:
+    # another numpy build (its BLAS sums in another order, and LM's path may part from the
+    # shipped one's): the retrained network must still be a trained one: test R2 >= 0.99, which
+    # 29 of the 30 seeds of benchmarks/results/train_default.txt reach (the shipped 0.99993)
+    assert same_rows, "the dataset changed since the shipped model was trained: retrain it"
     worst = max(
         float(np.max(np.abs(wa - wb)) / np.max(np.abs(wb)))
         for (wa, _), (wb, _) in zip(tm.model.layers, model.layers, strict=True)
     )
     built = meta["versions"].get("numpy")
     print(f"numpy {np.__version__}, not {built}: the weights differ by {worst:.1e} (relative)")
-else:
-    print("the dataset changed since the shipped model was trained: retrain it")
+    test = evaluate_model(tm.model, tm.data).sets["test"]
+    r2, bands = test.metrics["network"].r2, test.bands["network"]
+    print(f"retrained: test R2 {r2:.5f}, band medians {[round(b.median, 4) for b in bands]}")
+    assert r2 >= 0.99, r2
 h = tm.estimator.history_
 plot_training_curve(h.as_dict(), tm.estimator.best_epoch_, figure_dir() / "training_curve.png")
 print(f"best epoch {tm.estimator.best_epoch_} of {int(h.epoch[-1])}")
