@@ -20,7 +20,7 @@ from ._mapping import (
     MinMaxMap,
     transform_target,
 )
-from ._model import DragModel
+from ._model import DragModel, columns_by_name
 from ._network import ACTIVATIONS, nguyen_widrow, output_range_problem, pack, unpack
 
 __all__ = ["DragNetRegressor", "TrainingHistory", "group_split", "random_split"]
@@ -240,27 +240,13 @@ class DragNetRegressor(RegressorMixin, BaseEstimator):
         cols = getattr(X, "columns", None)
         if cols is not None and fitting and self.feature_names is not None:
             # named columns and named features: take them by name, never by position
-            names = [str(c) for c in cols]
-            wanted = [str(f) for f in self.feature_names]
-            missing = [f for f in wanted if f not in names]
-            if missing:
-                raise ValueError(
-                    f"X lacks the feature column(s) {', '.join(missing)} named in "
-                    f"feature_names (columns given: {', '.join(names)})"
-                )
-            X = X[[cols[names.index(f)] for f in wanted]]
+            X = columns_by_name(X, self.feature_names, "named in feature_names")
         elif cols is not None and not fitting and hasattr(self, "feature_names_"):
-            names = [str(c) for c in cols]
-            missing = [f for f in self.feature_names_ if f not in names]
             named = hasattr(self, "feature_names_in_") or self.feature_names is not None
-            if not missing:
-                X = X[list(self.feature_names_)]
-            elif named:
-                # fitted on named columns: taking these by position would silently mix inputs
-                raise ValueError(
-                    f"X lacks the feature column(s) {', '.join(missing)} the model was fitted "
-                    f"on (columns given: {', '.join(names)})"
-                )
+            names = {str(c) for c in cols}
+            # fitted on named columns: taking these by position would silently mix inputs
+            if named or all(f in names for f in self.feature_names_):
+                X = columns_by_name(X, self.feature_names_, "the model was fitted on")
         A = np.asarray(X, dtype=np.float64)
         if A.ndim != 2 or A.shape[0] == 0:
             raise ValueError(f"X must be a non-empty 2-D array (N, n_features), got {A.shape}")

@@ -88,6 +88,22 @@ def _jsonable(obj):
     return obj
 
 
+def columns_by_name(X, wanted, whose: str):
+    """The columns ``wanted`` of the DataFrame ``X``, in that order, by their names.
+
+    A ValueError names the missing ones (``whose`` says where the names come from).
+    """
+    cols = X.columns
+    names = [str(c) for c in cols]
+    missing = [str(f) for f in wanted if str(f) not in names]
+    if missing:
+        raise ValueError(
+            f"X lacks the feature column(s) {', '.join(missing)} {whose} "
+            f"(columns given: {', '.join(names)})"
+        )
+    return X[[cols[names.index(str(f))] for f in wanted]]
+
+
 def _frozen(a, dtype=np.float64) -> np.ndarray:
     a = np.array(a, dtype=dtype)
     a.flags.writeable = False
@@ -173,17 +189,9 @@ class DragModel:
 
     # ------------------------------------------------------------------ inference
     def _as_inputs(self, X) -> np.ndarray:
-        cols = getattr(X, "columns", None)
-        if cols is not None:
+        if getattr(X, "columns", None) is not None:
             # a DataFrame: its columns by name (their order may differ from the model's)
-            names = [str(c) for c in cols]
-            missing = [f for f in self.feature_names if f not in names]
-            if missing:
-                raise ValueError(
-                    f"X lacks the feature column(s) {', '.join(missing)} of the model "
-                    f"(columns given: {', '.join(names)})"
-                )
-            X = X[[cols[names.index(f)] for f in self.feature_names]]
+            X = columns_by_name(X, self.feature_names, "of the model")
         X = np.asarray(X, dtype=np.float64)
         if X.ndim == 1 and X.shape[0] == self.n_features:
             X = X[None, :]

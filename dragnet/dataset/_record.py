@@ -249,10 +249,9 @@ def run_case(
             error=" ".join(f"{type(err).__name__}: {err}".split()),
             traceback=traceback.format_exc(limit=20),
         )
-        # a failed record has empty solver columns (data/README.md): whatever the solve set
-        # before the failure was found goes (its mesh settings and versions stay: the attempt)
-        for k in ("porosity_mesh", "fem_drag", "fem_drag_surface", "fem_fx", "fem_fy", "fem_fz"):
-            rec[k] = None
+        # a failed record has empty solver columns (data/README.md; _blank starts them empty):
+        # whatever the solve set before the failure was found goes (its mesh settings and
+        # versions stay: the attempt)
         for k in solved:
             rec[k] = None
     rec["wall_time_s"] = time.perf_counter() - t0

@@ -263,7 +263,7 @@ def box_sums(lib, y, r, large, centre, half, nthreads=None) -> np.ndarray:
     far from the packing, two separate packings) is summed group by group
     (:func:`_independent_groups`): the kernel's cell grids span the bounding box of their
     spheres with at most ~2 cells per sphere, so one distant particle would otherwise put
-    nearly all the others in one cell (100x slower at 64k particles, same values).
+    nearly all the others in one cell (~35x slower at 64k particles, same values).
     """
     y = np.ascontiguousarray(y, dtype=np.float64)
     r = np.ascontiguousarray(r, dtype=np.float64)
@@ -283,11 +283,10 @@ def box_sums(lib, y, r, large, centre, half, nthreads=None) -> np.ndarray:
         label[idx] = g
         local[idx] = np.arange(len(idx))
     lab = label[c]
-    order = np.argsort(lab, kind="stable") if len(groups) > 8 else None
-    if order is not None:
-        bounds = np.searchsorted(lab[order], np.arange(len(groups) + 1))
+    order = np.argsort(lab, kind="stable")  # the boxes of each group, in their given order
+    bounds = np.searchsorted(lab[order], np.arange(len(groups) + 1))
     for g, idx in enumerate(groups):
-        boxes = order[bounds[g] : bounds[g + 1]] if order is not None else np.flatnonzero(lab == g)
+        boxes = order[bounds[g] : bounds[g + 1]]
         if len(boxes) == 0:
             continue
         part = np.empty((5, len(boxes)))

@@ -466,7 +466,7 @@ ITERATIVE_DEFAULTS = {
     "ksp_type": "gmres",
     "ksp_pc_side": "right",
     # 50 Krylov vectors, not 150: on a 573k-unknown SC cell 249 iterations instead of 218 in
-    # the same time, and 0.44 GB less (1.71 GB peak; benchmarks/results/bench_stokes.txt)
+    # the same time, and 0.44 GB less (1.71 GB peak; bench_stokes_iterative_sc.txt)
     "ksp_gmres_restart": 50,
     "pc_type": "fieldsplit",
     "pc_fieldsplit_type": "schur",
